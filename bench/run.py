@@ -11,7 +11,8 @@ the 2-core reference machine; the machine's facts are recorded beside them.
 * ``sync_sample_s``: the embedded sample's raw MCAP -> synced MCAP (read, align,
   write), one process (target <= 2 s).
 * ``dataset_side_by_side``: ``make dataset PIPELINE=paper`` from an empty build
-  folder (plan, import to MCAP, windows to Parquet), 2 jobs, in rounds beside
+  folder (plan, then one windows process that imports to MCAP and windows to
+  Parquet), 2 jobs, in rounds beside
   ``bench/publisher_loader.py`` and ``bench/lower_bound.py`` (targets: at most
   0.5x the publisher's loader and 2.5x the lower bound, ratios within a round);
   ``dataset_paper_s``: the same build, best of 2, for the stages after it.

@@ -293,7 +293,7 @@ def import_published(
     (``engine="ray"``: one Ray task per trajectory, see :mod:`morpinet_data.engine`).
     """
     from morpinet_data.contracts import import_published_job
-    from morpinet_data.ingest.published import load_published
+    from morpinet_data.ingest.published import load_published, synced_is_current
 
     eng = _engine(engine, jobs)
     root = Path(root)
@@ -314,14 +314,8 @@ def import_published(
     skipped = []
     for name, target in targets:
         traj = load_published(root, name, check_values=False)  # shapes, before any work
-        newest = max(p.stat().st_mtime for p in traj.files)
         size[name] = sum(p.stat().st_size for p in traj.files)
-        if (
-            out_dir is not None
-            and not force
-            and target.exists()
-            and target.stat().st_mtime >= newest
-        ):
+        if out_dir is not None and not force and synced_is_current(traj.files, target):
             skipped.append(name)
             continue
         todo.append((str(root), name, str(target)))
@@ -378,9 +372,14 @@ def windows(
     jobs: int = 1,
     progress: ProgressFn | None = None,
     engine: str = "local",
+    import_published: bool = False,
 ) -> WindowsResult:
     """Window every recording of a pipeline: ``windows/<rec>.parquet``, ``dataset.json``,
-    ``README.md`` in ``out`` (default ``BUILD/datasets/<pipeline>``)."""
+    ``README.md`` in ``out`` (default ``BUILD/datasets/<pipeline>``).
+
+    ``import_published``: import the published recordings whose synced MCAP is missing
+    or older than its arrays first, in the same workers (see :func:`build_dataset`).
+    """
     from morpinet_data.windows import build_dataset
 
     eng = _engine(engine, jobs)
@@ -394,7 +393,15 @@ def windows(
         _tick(progress, count[0], total, f"windows {name}")
 
     _tick(progress, 0, total, f"windows {pipe.name}")
-    card = build_dataset(pipe, Path(build), target, jobs=jobs, progress=step, engine=eng)
+    card = build_dataset(
+        pipe,
+        Path(build),
+        target,
+        jobs=jobs,
+        progress=step,
+        engine=eng,
+        import_published=import_published,
+    )
     return WindowsResult(target, card)
 
 

@@ -352,13 +352,32 @@ def windows(
         int, _jobs("Workers: threads for recordings with an import hand-off, else processes.")
     ] = 1,
     engine: EngineOpt = "local",
+    import_published: Annotated[
+        bool,
+        typer.Option(
+            "--import-published",
+            help="First import each published recording whose synced MCAP is missing or "
+            "older than its arrays (as import-published --out-dir does, MCAP and hand-off "
+            "included), in the same worker, and window it from what was just written: one "
+            "process for both stages (make dataset uses it).",
+        ),
+    ] = False,
 ) -> None:
     """Window every recording of a pipeline into Parquet (windows/<rec>.parquet), dataset.json
     and README.md (a dataset card that Hugging Face datasets reads)."""
     from morpinet_data import api
 
     with _domain_errors(), _Reporter("windows") as progress:
-        res = api.windows(pipeline, data, build, out_dir, jobs, progress=progress, engine=engine)
+        res = api.windows(
+            pipeline,
+            data,
+            build,
+            out_dir,
+            jobs,
+            progress=progress,
+            engine=engine,
+            import_published=import_published,
+        )
     for split, sp in res.card.splits.items():
         _note(
             f"{split}: {sp.windows_after} of {sp.windows_before} windows kept "

@@ -64,6 +64,7 @@ __all__ = [
     "SyncedRecording",
     "file_record",
     "import_published_job",
+    "import_published_one",
     "imu_sample_times_ns",
     "load_schema",
     "published_arrays",
@@ -615,16 +616,26 @@ def write_synced_mcap(
     )
 
 
-def import_published_job(args: tuple[str, str, str]) -> str:
-    """Worker entry point: (dataset root, trajectory, output path) -> import it."""
+def import_published_one(root: Path, name: str, out: Path) -> str:
+    """Import published trajectory ``name`` to the synced MCAP ``out`` and its hand-off.
+
+    Returns:
+        the MCAP's sha256 (hex), as its writer hashed it.
+    """
     from morpinet_data.handoff import write_published_handoff
     from morpinet_data.ingest.published import load_published
 
-    root, name, out = args
     traj = load_published(Path(root), name)
     arrays = published_arrays(traj)
     digest = write_published_mcap(Path(out), traj, arrays)
     write_published_handoff(Path(out), traj, arrays, digest)  # what was just written, for `windows`
+    return digest
+
+
+def import_published_job(args: tuple[str, str, str]) -> str:
+    """Worker entry point: (dataset root, trajectory, output path) -> import it."""
+    root, name, out = args
+    import_published_one(Path(root), name, Path(out))
     return name
 
 

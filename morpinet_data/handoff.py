@@ -138,11 +138,16 @@ def write_handoff(
     return out
 
 
-def synced_for_windows(mcap: Path) -> tuple[SyncedRecording, str]:
-    """The synced recording of ``mcap`` and the MCAP's sha256, via its hand-off when valid."""
+def synced_for_windows(mcap: Path, mcap_sha256: str | None = None) -> tuple[SyncedRecording, str]:
+    """The synced recording of ``mcap`` and the MCAP's sha256, via its hand-off when valid.
+
+    ``mcap_sha256``: the hash its writer returned, when this process just wrote it
+    (default: hash the file as it is now).
+    """
     from morpinet_data.contracts import read_synced
 
-    digest = sha256_file(mcap)  # the card lists it; the hand-off must name it
+    # The card lists the hash; the hand-off must name it.
+    digest = mcap_sha256 if mcap_sha256 is not None else sha256_file(mcap)
     return read_handoff(mcap, digest) or read_synced(mcap), digest
 
 

@@ -4,17 +4,24 @@ One rule per stage with real file targets, so make decides what is out of date:
 
 * raw recordings: ``ingest`` (their files -> ``$(BUILD)/mcap/raw/<rec>.mcap``); ``sync``
   is the Makefile's pattern rule ``$(BUILD)/mcap/synced/%.mcap``;
-* published recordings: one grouped rule (``&:``) for all of them; the import
-  re-imports only the trajectories whose MCAP is older than its arrays, in
-  ``$(JOBS)`` processes (one Python start for all: the dataset target's speed);
+* published recordings: one grouped rule (``&:``) for all of them
+  (``import-published``, for whoever asks for those files: ``make import``, a path);
+  the import re-imports only the trajectories whose MCAP is older than its arrays;
 * windows: ``$(BUILD)/datasets/<pipeline>/dataset.json`` from every synced MCAP
-  and ``$(BUILD)/pipelines/<name>.dataset.sha256``, in ``$(JOBS)`` processes. That
-  stamp (and ``<name>.training.sha256``) holds the hash of the dataset (training)
-  sections and is rewritten only when it changes (:func:`write_stamps`), so an
-  edit of the evaluation settings re-runs neither windows nor training.
+  of a raw recording, the published recordings' arrays and
+  ``$(BUILD)/pipelines/<name>.dataset.sha256``, in ``$(JOBS)`` workers. With
+  published recordings it runs ``windows --import-published``: the published
+  imports that are due (a missing MCAP, or one older than its arrays) are done in
+  the same process, each windowed from what was just written (one Python start
+  and no second read of the MCAPs: the dataset target's speed); a missing
+  published MCAP (``$(wildcard)`` at parse time) re-runs it through ``FORCE``, the
+  including Makefile's empty phony target. The stamp (and
+  ``<name>.training.sha256``) holds the hash of the dataset (training) sections
+  and is rewritten only when it changes (:func:`write_stamps`), so an edit of the
+  evaluation settings re-runs neither windows nor training.
 
-The fragment refers to ``$(BUILD)``, ``$(DATA)``, ``$(CLI)``, ``$(JOBS)`` and
-``$(STAMP)`` of the including Makefile; every path under ``$(BUILD)`` comes from
+The fragment refers to ``$(BUILD)``, ``$(DATA)``, ``$(CLI)``, ``$(JOBS)``, ``$(STAMP)``
+and ``FORCE`` of the including Makefile; every path under ``$(BUILD)`` comes from
 :class:`morpinet_data.layout.BuildLayout`.
 """
 
@@ -76,13 +83,16 @@ def make_fragment(pipe: Pipeline, project: Path) -> str:
             f"{MAKE_BUILD.published_dir} --jobs $(JOBS)",
             "",
         ]
-        synced.append(f"$({var})")
+        # The dataset's own inputs are the arrays: its recipe imports what is due.
+        missing = f"$(if $(filter-out $(wildcard $({var})),$({var})),FORCE)"
+        synced += [npy, missing]
     card = str(MAKE_BUILD.dataset_card(name))
     stamp = str(MAKE_BUILD.stamp(name, "dataset"))
+    fused = " --import-published" if published else ""
     lines += [
         f"{card}: {' '.join(synced)} {stamp} | $(STAMP)",
         f'\t$(CLI) windows {pipe_file} --data "$(DATA)" --build $(BUILD) '
-        f"--out {MAKE_BUILD.dataset_dir(name)} --jobs $(JOBS)",
+        f"--out {MAKE_BUILD.dataset_dir(name)} --jobs $(JOBS){fused}",
         "",
         f"DATASET_{name} := {card}",
         "",

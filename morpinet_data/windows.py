@@ -48,7 +48,7 @@ from morpinet_data.contracts import SYNCED_IMU_CHANNELS, SyncedRecording
 from morpinet_data.dataset_card import card_extras, write_readme
 from morpinet_data.errors import InputFormatError, MorpinetError
 from morpinet_data.handoff import handoff_path, synced_for_windows
-from morpinet_data.ingest.published import SAMPLES_PER_EPOCH
+from morpinet_data.ingest.published import SAMPLES_PER_EPOCH, published_files, synced_is_current
 from morpinet_data.layout import DATASET_CARD, BuildLayout
 from morpinet_data.pipeline import CleaningConfig, Pipeline, Recording, WindowConfig
 from morpinet_data.records import DatasetCard
@@ -233,13 +233,25 @@ def _covered_s(start_epoch: npt.NDArray[np.int64], span: int) -> float:
     return round(covered.size * 0.1, 3)
 
 
-def _one_recording(args: tuple[Recording, str, str, Pipeline]) -> dict[str, Any]:
-    """Window one recording into its Parquet file (worker entry point)."""
-    rec, mcap_s, out_s, pipe = args
+_Job = tuple[Recording, str, str, Pipeline, str | None]  # rec, MCAP, Parquet, pipeline, import root
+
+
+def _one_recording(args: _Job) -> dict[str, Any]:
+    """Window one recording into its Parquet file (worker entry point).
+
+    With an import root, the published recording is first imported to its synced
+    MCAP (and hand-off) here, and windowed from what was just written.
+    """
+    rec, mcap_s, out_s, pipe, import_root = args
     mcap, out = Path(mcap_s), Path(out_s)
+    written = None
+    if import_root is not None:
+        from morpinet_data.contracts import import_published_one
+
+        written = import_published_one(Path(import_root), rec.name, mcap)
     # The import's hand-off of the arrays it wrote to exactly these MCAP bytes, else
     # the MCAP's messages (see morpinet_data.handoff); digest: the MCAP's sha256.
-    synced, digest = synced_for_windows(mcap)
+    synced, digest = synced_for_windows(mcap, written)
     w = recording_windows(synced, rec.split, pipe.windows, pipe.cleaning)
     table = window_table(rec, synced, w, pipe.windows)
     with atomic_output(out) as f:
@@ -297,10 +309,16 @@ def build_dataset(
     jobs: int = 1,
     progress: Any = None,
     engine: Any = None,
+    import_published: bool = False,
 ) -> DatasetCard:
     """Window every available recording of ``pipe`` and write ``dataset.json``.
 
     Inputs are the synced MCAPs the Makefile built (:func:`synced_mcap_path`).
+    ``import_published``: first import, in the same worker, each published
+    recording whose synced MCAP is missing or older than its arrays (the rule of
+    ``import-published --out-dir``; MCAP and hand-off are written as it writes
+    them) and window it from what was just written: one process for both stages,
+    no second hash or read of the MCAP (``make dataset``).
     Outputs: ``out/windows/<recording>.parquet``, ``out/dataset.json`` (a
     :class:`~morpinet_data.records.DatasetCard`) and ``out/README.md`` (the Hugging
     Face dataset card), written atomically and deterministically (same inputs,
@@ -322,22 +340,37 @@ def build_dataset(
     stage = out.parent / f".{out.name}.partial"
     if stage.exists():
         shutil.rmtree(stage)
-    jobs_list = []
+    if import_published and pipe.data_root is None:
+        raise MorpinetError("windows --import-published needs the dataset root (--data)")
+    jobs_list: list[_Job] = []
+    size: dict[str, int] = {}  # bytes of each job's input (the arrays it imports, or its MCAP)
     for r in recs:
         mcap = synced_mcap_path(r, build)
-        if not mcap.exists():
-            raise MorpinetError(
-                f"{mcap}: synced MCAP of recording {r.name!r} not found (run make dataset)"
-            )
-        jobs_list.append((r, str(mcap), str(stage / "windows" / f"{r.slug}.parquet"), pipe))
+        root = None
+        if import_published and r.source == "published":
+            assert pipe.data_root is not None
+            rtk, imus = published_files(pipe.data_root, r.name)
+            sources = [rtk, *imus.values()]
+            if not synced_is_current(sources, mcap):
+                root = str(pipe.data_root)
+                size[r.name] = sum(p.stat().st_size for p in sources)
+        if root is None:
+            if not mcap.exists():
+                raise MorpinetError(
+                    f"{mcap}: synced MCAP of recording {r.name!r} not found (run make dataset)"
+                )
+            size[r.name] = mcap.stat().st_size
+        parquet = str(stage / "windows" / f"{r.slug}.parquet")
+        jobs_list.append((r, str(mcap), parquet, pipe, root))
     (stage / "windows").mkdir(parents=True)
     results: list[dict[str, Any]] = []
     # Largest first, so the workers (threads, processes or Ray tasks) finish together;
     # the results are put back in the pipeline's order below.
-    jobs_list.sort(key=lambda j: -Path(j[1]).stat().st_size)
-    # Recordings with an import hand-off take milliseconds: windowed in threads here; a
-    # worker process would cost more to start than it saves.
-    handed = [handoff_path(Path(j[1])).is_file() for j in jobs_list]
+    jobs_list.sort(key=lambda j: -size[j[0].name])
+    # Recordings with an import hand-off (or imported here, which writes one) take
+    # milliseconds to window: done in threads here; a worker process would cost
+    # more to start than it saves.
+    handed = [j[4] is not None or handoff_path(Path(j[1])).is_file() for j in jobs_list]
     local = [j for j, h in zip(jobs_list, handed, strict=True) if h]
     pooled = [j for j, h in zip(jobs_list, handed, strict=True) if not h]
     if jobs <= 1 or len(pooled) <= 1:

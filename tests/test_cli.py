@@ -251,6 +251,17 @@ def test_plan_and_windows_verbs(tmp_path, repo_root, data_root, monkeypatch):
     r = _run("windows", str(ok), "--data", str(data_root), "--build", str(tmp_path / "b"))
     assert r.exit_code == 0, r.output
     assert "test: 181 of 181 windows kept (e)" in r.stderr  # (364 - 3) // 2 + 1
+    # --import-published: the import in the same process, the same windows.
+    card = (tmp_path / "b" / "datasets" / "y" / "dataset.json").read_bytes()
+    fused = tmp_path / "c"
+    r = _run("windows", str(ok), "--build", str(fused), "--import-published")
+    _assert_domain_error(r, fused / "datasets" / "y" / "dataset.json", "need the public dataset root")
+    r = _run(
+        "windows", str(ok), "--data", str(data_root), "--build", str(fused), "--import-published"
+    )
+    assert r.exit_code == 0, r.output
+    assert (fused / "mcap" / "synced" / "published" / "e.arrays").is_file()
+    assert (fused / "datasets" / "y" / "dataset.json").read_bytes() == card
 
 
 def test_verbosity_flags_anywhere_version_and_python_m(tmp_path, sample_dir):

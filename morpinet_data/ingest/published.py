@@ -25,6 +25,7 @@ __all__ = [
     "load_published",
     "published_files",
     "published_layout",
+    "synced_is_current",
 ]
 
 SAMPLES_PER_EPOCH = 12
@@ -103,6 +104,20 @@ def published_files(root: Path, name: str) -> tuple[Path, dict[str, Path]]:
     else:
         imus = {p.stem.rsplit("_", 1)[1]: p for p in found}
     return sd / rtk_rel, imus
+
+
+def synced_is_current(sources: list[Path], target: Path) -> bool:
+    """Whether the synced MCAP ``target`` exists and is no older than every source array.
+
+    The rule of ``import-published --out-dir`` (and of ``windows --import-published``):
+    a trajectory is imported again only when ``target`` is missing or older than one of
+    its ``sources`` (modification times, as make compares them).
+    """
+    target = Path(target)
+    if not target.exists():
+        return False
+    newest = max(Path(p).stat().st_mtime for p in sources)
+    return target.stat().st_mtime >= newest
 
 
 def load_published(root: Path, name: str, check_values: bool = True) -> PublishedTrajectory:

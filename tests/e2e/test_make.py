@@ -89,3 +89,81 @@ def test_make_evaluate_on_the_embedded_sample(built, repo_root):
     assert metrics["recordings"]["g_4"]["ins_bias"].startswith("static period")
     assert (built / "reports" / "sample" / "g.png").exists()
     assert "| MoRPINet |" in (built / "reports" / "sample" / "report.md").read_text()
+
+
+# --- a pipeline of published recordings: import and windows in one process ---------------
+_MINI = """\
+# Three small published trajectories (d, e and the gain crop morpi_train/n of the public
+# dataset), one per kind of split, for the DAG of published recordings.
+schema_version: 1
+name: pubmini
+description: make dataset of published recordings (tests/e2e/test_make.py)
+recordings:
+  - {name: d, source: published, split: train}
+  - {name: e, source: published, split: test}
+  - {name: morpi_train/n, source: published, split: morpi_gain}
+"""
+
+
+def _outputs(build: Path) -> dict[Path, bytes]:
+    files = [
+        *build.glob("mcap/synced/published/*"),
+        *build.glob("datasets/pubmini/**/*"),
+    ]
+    return {p.relative_to(build): p.read_bytes() for p in sorted(files) if p.is_file()}
+
+
+@pytest.fixture(scope="module")
+def published_build(tmp_path_factory, repo_root, data_root) -> tuple[Path, Path, str]:
+    pipe = tmp_path_factory.mktemp("pipe") / "pubmini.yaml"
+    pipe.write_text(_MINI)
+    build = tmp_path_factory.mktemp("pubbuild")
+    r = _make(repo_root, "-j2", "dataset", *_pubmini(pipe, data_root), build=build)
+    assert r.returncode == 0, r.stdout + r.stderr
+    return pipe, build, r.stdout
+
+
+def _pubmini(pipe: Path, data_root: Path) -> tuple[str, ...]:
+    # DATA as the tests name it: the MCAPs' provenance records the arrays' paths.
+    return ("PIPELINE=pubmini", f"PIPELINE_FILE={pipe}", f"DATA={data_root}")
+
+
+def test_make_dataset_of_published_recordings_is_one_process(published_build):
+    """The windows rule imports what is due itself: no separate import-published process."""
+    _, build, log = published_build
+    assert "morpinet-data windows" in log and "--import-published" in log, log
+    assert "morpinet-data import-published" not in log, log
+    names = {p.name for p in (build / "mcap" / "synced" / "published").iterdir()}
+    assert names == {f"{s}.{x}" for s in ("d", "e", "morpi_train_n") for x in ("mcap", "arrays")}
+    card = json.loads((build / "datasets" / "pubmini" / "dataset.json").read_text())
+    assert [r["name"] for r in card["recordings"]] == ["d", "e", "morpi_train/n"]
+
+
+def test_one_process_build_equals_the_two_stage_build(published_build, data_root, tmp_path):
+    """import-published, then windows from the files: the same bytes, file for file."""
+    pipe, build, _ = published_build
+    from morpinet_data import api
+
+    two = tmp_path / "two"
+    published = two / "mcap" / "synced" / "published"
+    api.import_published(data_root, ["d", "e", "morpi_train/n"], out_dir=published, jobs=2)
+    api.windows(pipe, data_root, two, two / "datasets" / "pubmini", jobs=2)
+    ours, theirs = _outputs(build), _outputs(two)
+    assert sorted(ours) == sorted(theirs) and len(ours) >= 9
+    for rel, data in ours.items():
+        assert theirs[rel] == data, rel
+
+
+def test_a_missing_published_mcap_is_imported_again_alone(published_build, repo_root, data_root):
+    pipe, build, _ = published_build
+    args = ("dataset", *_pubmini(pipe, data_root))
+    assert "Nothing to be done" in _make(repo_root, *args, build=build).stdout
+    before = _outputs(build)
+    folder = build / "mcap" / "synced" / "published"
+    kept = {p.name: p.stat().st_mtime_ns for p in folder.iterdir() if not p.name.startswith("e.")}
+    (folder / "e.mcap").unlink()
+    r = _make(repo_root, *args, build=build)
+    assert r.returncode == 0 and "--import-published" in r.stdout, r.stdout + r.stderr
+    assert {p: folder.joinpath(p).stat().st_mtime_ns for p in kept} == kept  # only e again
+    assert _outputs(build) == before
+    assert "Nothing to be done" in _make(repo_root, *args, build=build).stdout
