@@ -199,7 +199,7 @@ def json_payloads(frame: pl.DataFrame, raw: Sequence[str] = ()) -> PayloadArray:
         elif dtype == pl.Boolean:
             parts.append(pl.when(col).then(pl.lit("true")).otherwise(pl.lit("false")))
         elif dtype == pl.Utf8:
-            parts.append(col.map_elements(json.dumps, return_dtype=pl.Utf8))
+            parts.append(pl.lit(_json_strings(frame[name])))
         else:
             raise TypeError(f"column {name!r}: unsupported type {dtype}")
     if not parts:
@@ -207,6 +207,25 @@ def json_payloads(frame: pl.DataFrame, raw: Sequence[str] = ()) -> PayloadArray:
     parts.append(pl.lit("}"))
     text = frame.select(pl.concat_str(parts).alias("j")).to_series()
     return PayloadArray(text.to_arrow())
+
+
+# Printable ASCII but the quote and the backslash: the characters json.dumps copies as they are.
+_JSON_PLAIN = r"^[\x20\x21\x23-\x5b\x5d-\x7e]*$"
+
+
+def _json_strings(s: pl.Series) -> pl.Series:
+    """Each string of ``s`` as the JSON literal ``json.dumps`` writes (ASCII, escapes).
+
+    Column-wise: a string of plain characters is only quoted; the others (quotes,
+    backslashes, control or non-ASCII characters) go through ``json.dumps``. A null
+    is ``null``.
+    """
+    plain = s.str.contains(_JSON_PLAIN).fill_null(True).to_numpy()
+    out = pl.select(pl.concat_str([pl.lit('"'), pl.lit(s), pl.lit('"')])).to_series()
+    escape = np.flatnonzero(~plain)
+    if escape.size:
+        out = out.scatter(escape, [json.dumps(v) for v in s.gather(escape).to_list()])
+    return out.fill_null("null")
 
 
 def _record(builder: RecordBuilder, rec: Any) -> bytes:

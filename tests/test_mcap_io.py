@@ -159,6 +159,27 @@ def test_json_payloads_round_trip_floats_exactly():
         json_payloads(pl.DataFrame({"x": [1.0, float("nan")]}))
 
 
+def test_json_payloads_write_strings_as_json_dumps_does(sample_dir):
+    """The RTK log's own sentences, and strings that need escapes: json.dumps's bytes."""
+    from morpinet_data.ingest.rtk import read_rtk_log
+
+    text = read_rtk_log(sample_dir / "rtk_g.nmea.gz").data["text"].to_list()[:200]
+    odd = [
+        'a"b',
+        "back\\slash",
+        "tab\there",
+        "\u00fcn\u00ef",
+        "\x7f",
+        "",
+        "\U0001f600",
+        "\x01",
+        None,
+    ]
+    strings = [*text, *odd]
+    got = [bytes(p) for p in json_payloads(pl.DataFrame({"s": strings}, schema={"s": pl.Utf8}))]
+    assert got == [('{"s":' + json.dumps(v) + "}").encode() for v in strings]
+
+
 def test_not_an_mcap_is_a_domain_error(tmp_path):
     p = tmp_path / "bad.mcap"
     p.write_bytes(b"not mcap at all")
