@@ -1,7 +1,7 @@
 """What a dataset folder tells other tools: features, rates, statistics, hashes, README.
 
-:func:`card_extras` adds to ``dataset.json`` (read from the Parquet files just
-written, so it describes exactly what is on disk):
+:func:`card_extras` adds to ``dataset.json`` (from the tables just written, and the
+files' hashes and sizes as they are on disk):
 
 * ``features``: per Parquet column its dtype, shape, names and units;
 * ``rates``: IMU and RTK rates (Hz);
@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-import pyarrow.parquet as pq
+import pyarrow as pa
 
 from morpinet_data.contracts import IMU_RATE_HZ, SYNCED_IMU_CHANNELS, sha256_file
 from morpinet_data.engine import usable_cpus
@@ -36,9 +36,11 @@ from morpinet_data.records import JSON, DatasetCard, JSONObject
 __all__ = [
     "QUANTILE_LEVELS",
     "RTK_RATE_HZ",
+    "WindowColumns",
     "card_extras",
     "features",
     "readme_text",
+    "window_columns",
     "write_readme",
 ]
 
@@ -101,34 +103,51 @@ def _summary(x: npt.NDArray[np.floating]) -> JSONObject:
     }
 
 
+WindowColumns = tuple[npt.NDArray[np.float64], npt.NDArray[np.int32], npt.NDArray[np.float32]]
+
+
+def window_columns(table: pa.Table) -> WindowColumns:
+    """``dist_m`` (rows,), ``flags`` (rows,) and the flat float32 ``samples`` of a windows
+    table: what :func:`card_extras` needs of it."""
+    flat = table.column("samples").combine_chunks().values.to_numpy(zero_copy_only=False)
+    return table.column("dist_m").to_numpy(), table.column("flags").to_numpy(), flat
+
+
 def card_extras(
-    dataset_dir: Path, recordings: Sequence[JSONObject], samples_per_window: int
+    dataset_dir: Path,
+    recordings: Sequence[JSONObject],
+    samples_per_window: int,
+    columns: Sequence[WindowColumns],
 ) -> dict[str, JSON]:
-    """``features``, ``rates``, ``stats`` and ``files`` of a dataset folder (see the module)."""
+    """``features``, ``rates``, ``stats`` and ``files`` of a dataset folder (see the module).
+
+    ``columns``: :func:`window_columns` of each recording's table as it was written
+    to its Parquet file (in the order of ``recordings``).
+    """
     n_ch = len(SYNCED_IMU_CHANNELS)
 
-    def one(r: JSONObject) -> tuple[str, JSONObject, npt.NDArray[np.float64], Any, Any]:
+    def one(
+        item: tuple[JSONObject, WindowColumns],
+    ) -> tuple[str, JSONObject, npt.NDArray[np.float64], Any, Any]:
+        r, (dist, flags, flat) = item
         name, split = str(r["parquet"]), str(r["split"])
         path = Path(dataset_dir) / WINDOWS_DIR / name
-        table = pq.read_table(path, columns=["samples", "dist_m", "flags"])
         record: JSONObject = {
             "sha256": sha256_file(path),
             "size_bytes": path.stat().st_size,
-            "rows": table.num_rows,
+            "rows": int(dist.size),
             "split": split,
         }
-        dist = table.column("dist_m").to_numpy()
         x = d = None
-        if split == "train" and table.num_rows:
-            clean = table.column("flags").to_numpy() == 0
-            flat = table.column("samples").combine_chunks().values.to_numpy()
+        if split == "train" and dist.size:
+            clean = flags == 0
             x, d = flat.reshape(-1, n_ch, samples_per_window)[clean], dist[clean]
         return f"{WINDOWS_DIR}/{name}", record, dist, x, d
 
-    # Threads (Parquet reads, hashing and sorts run without the GIL), in the
-    # recordings' order: the same card for any thread count.
+    # Threads (hashing and sorts run without the GIL), in the recordings' order: the
+    # same card for any thread count.
     with ThreadPoolExecutor(max_workers=usable_cpus(4)) as pool:
-        per_file = list(pool.map(one, recordings))
+        per_file = list(pool.map(one, zip(recordings, columns, strict=True)))
         files: JSONObject = {key: rec for key, rec, _, _, _ in per_file}
         dist_by_split: dict[str, list[npt.NDArray[np.float64]]] = {}
         for r, (_, _, dist, _, _) in zip(recordings, per_file, strict=True):

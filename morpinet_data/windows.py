@@ -45,7 +45,7 @@ import pyarrow.parquet as pq
 from morpinet_data import __version__
 from morpinet_data.atomic import atomic_output, check_output_paths
 from morpinet_data.contracts import SYNCED_IMU_CHANNELS, SyncedRecording
-from morpinet_data.dataset_card import card_extras, write_readme
+from morpinet_data.dataset_card import card_extras, window_columns, write_readme
 from morpinet_data.errors import InputFormatError, MorpinetError
 from morpinet_data.handoff import handoff_path, synced_for_windows
 from morpinet_data.ingest.published import SAMPLES_PER_EPOCH, published_files, synced_is_current
@@ -299,6 +299,7 @@ def _one_recording(args: _Job) -> dict[str, Any]:
         "_sum": sums.tolist(),
         "_sumsq": sumsq.tolist(),
         "_n": count,
+        "_columns": window_columns(table),  # for the card's statistics (card_extras)
     }
 
 
@@ -423,7 +424,8 @@ def build_dataset(
 def _typed_card(stage: Path, pipe: Pipeline, results: list[dict[str, Any]]) -> DatasetCard:
     """The card with its features, rates, statistics and file hashes, as a typed record."""
     doc = _dataset_card(pipe, results)
-    doc.update(card_extras(stage, doc["recordings"], pipe.windows.samples))
+    columns = [r["_columns"] for r in results]
+    doc.update(card_extras(stage, doc["recordings"], pipe.windows.samples, columns))
     return DatasetCard.from_dict(doc, "dataset.json")
 
 
