@@ -255,7 +255,9 @@ def test_plan_and_windows_verbs(tmp_path, repo_root, data_root, monkeypatch):
     card = (tmp_path / "b" / "datasets" / "y" / "dataset.json").read_bytes()
     fused = tmp_path / "c"
     r = _run("windows", str(ok), "--build", str(fused), "--import-published")
-    _assert_domain_error(r, fused / "datasets" / "y" / "dataset.json", "need the public dataset root")
+    _assert_domain_error(
+        r, fused / "datasets" / "y" / "dataset.json", "need the public dataset root"
+    )
     r = _run(
         "windows", str(ok), "--data", str(data_root), "--build", str(fused), "--import-published"
     )
