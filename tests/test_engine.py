@@ -90,12 +90,26 @@ def test_missing_ray_is_one_line(tmp_path, repo_root):
 
 def test_unknown_engine_on_the_cli_is_one_line(repo_root, tmp_path):
     r = subprocess.run(
-        [sys.executable, "-m", "morpinet_data.cli", "windows", "pipelines/sample.yaml",
-         "--build", str(tmp_path), "--engine", "spark"],
-        cwd=repo_root, capture_output=True, text=True, timeout=120,
+        [
+            sys.executable,
+            "-m",
+            "morpinet_data.cli",
+            "windows",
+            "pipelines/sample.yaml",
+            "--build",
+            str(tmp_path),
+            "--engine",
+            "spark",
+        ],
+        cwd=repo_root,
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     assert r.returncode == 1
-    assert r.stderr.strip() == "error: pipelines/sample.yaml: --engine 'spark': expected local or ray"
+    assert (
+        r.stderr.strip() == "error: pipelines/sample.yaml: --engine 'spark': expected local or ray"
+    )
 
 
 def test_a_fleet_recording_is_its_base_shifted_rotated_and_remixed(data_root, tmp_path):
@@ -123,9 +137,7 @@ def test_a_fleet_recording_is_its_base_shifted_rotated_and_remixed(data_root, tm
     ned0 = base.ned_m[s:] - base.ned_m[s]
     np.testing.assert_allclose(np.hypot(*rec.ned_m[:, :2].T), np.hypot(*ned0[:, :2].T), atol=1e-9)
     np.testing.assert_allclose(rec.ned_m[:, 2], ned0[:, 2])
-    turn = np.angle(
-        (rec.ned_m[-1, 0] + 1j * rec.ned_m[-1, 1]) / (ned0[-1, 0] + 1j * ned0[-1, 1])
-    )
+    turn = np.angle((rec.ned_m[-1, 0] + 1j * rec.ned_m[-1, 1]) / (ned0[-1, 0] + 1j * ned0[-1, 1]))
     assert np.isclose(np.mod(turn, 2 * np.pi), spec.rotation_rad, atol=1e-6)
     assert summary["epochs"] == rec.epoch_ns.size
 
@@ -141,10 +153,16 @@ def test_ingest_sync_verb_on_the_local_engine(sample_dir, tmp_path, repo_root):
 
     (tmp_path / "m").mkdir()
     manifest = tmp_path / "m" / "fleet.yaml"
-    rec = {"name": "g", "imu": {"4": str(sample_dir / "raw_imu_g_4.csv.gz")}, "rtk": str(sample_dir / "rtk_g.nmea.gz")}
+    rec = {
+        "name": "g",
+        "imu": {"4": str(sample_dir / "raw_imu_g_4.csv.gz")},
+        "rtk": str(sample_dir / "rtk_g.nmea.gz"),
+    }
     manifest.write_text(yaml.safe_dump({"recordings": [rec]}))
     cli = [sys.executable, "-m", "morpinet_data.cli", "ingest-sync", str(manifest), "--out-dir"]
-    r = subprocess.run([*cli, str(tmp_path / "out")], cwd=repo_root, capture_output=True, text=True, timeout=300)
+    r = subprocess.run(
+        [*cli, str(tmp_path / "out")], cwd=repo_root, capture_output=True, text=True, timeout=300
+    )
     assert r.returncode == 0, r.stderr
     synced = read_synced(tmp_path / "out" / "synced" / "g.mcap")
     assert list(synced.imu) == ["4"] and synced.imu["4"].shape[0] == 12 * synced.epoch_ns.size
@@ -152,7 +170,13 @@ def test_ingest_sync_verb_on_the_local_engine(sample_dir, tmp_path, repo_root):
     assert (tmp_path / "out" / "raw" / "g.mcap").stat().st_size > 0
     bad = tmp_path / "m" / "bad.yaml"
     bad.write_text(yaml.safe_dump({"recordings": [{**rec, "rtk": "nope.nmea"}]}))
-    r = subprocess.run([*cli[:-2], str(bad), "--out-dir", str(tmp_path / "out2")], cwd=repo_root, capture_output=True, text=True, timeout=300)
+    r = subprocess.run(
+        [*cli[:-2], str(bad), "--out-dir", str(tmp_path / "out2")],
+        cwd=repo_root,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 1
     assert r.stderr.strip().splitlines() == [
         f"error: {bad}: recordings[0]: {tmp_path / 'm' / 'nope.nmea'}: file not found"

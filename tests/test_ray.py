@@ -71,7 +71,14 @@ def test_ray_read_mcap_gives_the_project_readers_imu_values(build):
     assert set(imu["message_encoding"]) == {"json"}
     assert set(imu["schema_name"]) == {"morpinet.SyncedImu"}
     data = imu["data"].tolist()
-    cols = ("accel_x_mps2", "accel_y_mps2", "accel_z_mps2", "gyro_x_rps", "gyro_y_rps", "gyro_z_rps")
+    cols = (
+        "accel_x_mps2",
+        "accel_y_mps2",
+        "accel_z_mps2",
+        "gyro_x_rps",
+        "gyro_y_rps",
+        "gyro_z_rps",
+    )
     values = np.array([[d[c] for c in cols] for d in data])
     np.testing.assert_array_equal(values, ours.imu["4"])
     np.testing.assert_array_equal(imu["log_time"].to_numpy(), ours.imu_time_ns["4"])
@@ -91,7 +98,9 @@ def test_engine_ray_windows_equal_local_rows_and_bytes(build, data_root):
 
     def table(name: str):
         t = pads.dataset(build / "datasets" / name / "windows", schema=WINDOW_SCHEMA).to_table()
-        return t.sort_by([("recording", "ascending"), ("imu", "ascending"), ("window", "ascending")])
+        return t.sort_by(
+            [("recording", "ascending"), ("imu", "ascending"), ("window", "ascending")]
+        )
 
     a, b = table("local"), table("ray")
     assert a.num_rows > 1000
@@ -125,7 +134,10 @@ def test_ingest_sync_manifest_on_ray_with_file_uris(tmp_path, sample_dir):
     recs = load_manifest(manifest)
     ingest_sync_manifest(recs, (tmp_path / "ray").as_uri(), RAY2)
     ingest_sync_manifest(recs, tmp_path / "local", Engine())
-    a, b = read_synced(tmp_path / "ray/synced/g.mcap"), read_synced(tmp_path / "local/synced/g.mcap")
+    a, b = (
+        read_synced(tmp_path / "ray/synced/g.mcap"),
+        read_synced(tmp_path / "local/synced/g.mcap"),
+    )
     np.testing.assert_array_equal(a.epoch_ns, b.epoch_ns)
     for i in ("4", "5"):
         np.testing.assert_array_equal(a.imu[i], b.imu[i])
@@ -136,7 +148,9 @@ def test_ingest_sync_manifest_on_ray_with_file_uris(tmp_path, sample_dir):
     rb = _flat(json.loads((tmp_path / "local/sync/g.json").read_text()))
     assert ra.keys() == rb.keys()
     for k, v in ra.items():
-        assert v == pytest.approx(rb[k], rel=1e-9, abs=1e-12) if isinstance(v, float) else v == rb[k], k
+        assert (
+            v == pytest.approx(rb[k], rel=1e-9, abs=1e-12) if isinstance(v, float) else v == rb[k]
+        ), k
 
 
 def _flat(doc, prefix: str = "") -> dict:
