@@ -136,17 +136,19 @@ def _recording_meta(
     name: str,
     contract: str,
     imu_ids: Sequence[str],
-    sources: Sequence[Path],
+    sources: Sequence[Path | Mapping[str, object]],
     units: Mapping[str, str],
     frames: Mapping[str, str],
     time_base: str,
     **extra: object,
 ) -> dict[str, str]:
+    """The ``recording`` metadata record; ``sources``: paths, or their :func:`file_record`."""
+    records = [dict(p) if isinstance(p, Mapping) else file_record(p) for p in sources]
     meta = {
         "name": name,
         "contract": contract,
         "imu_ids": json.dumps(list(imu_ids)),
-        "source_files": json.dumps([file_record(p) for p in sources]),
+        "source_files": json.dumps(records),
         "units": json.dumps(dict(units)),
         "frames": json.dumps(dict(frames)),
         "time_base": time_base,
@@ -286,17 +288,32 @@ def write_raw_mcap(
     ids = [e.imu_id for e in exports]
     if len(set(ids)) != len(ids):
         raise InputFormatError(out, None, f"IMU ids must be unique, got {ids}")
+    from concurrent.futures import ThreadPoolExecutor
+
+    from morpinet_data.engine import usable_cpus
+
+    sources = [*(e.path for e in exports), fixes.path]
+    # The exports' JSON, the RTK channels and the source hashes at once: polars and
+    # hashlib run without the GIL.
+    with ThreadPoolExecutor(max_workers=usable_cpus(len(exports) + 2)) as pool:
+        imu_jobs = [
+            pool.submit(json_payloads, e.data.drop("line", "device_time_ns")) for e in exports
+        ]
+        rtk_job = pool.submit(_rtk_channels, fixes)
+        record_jobs = [pool.submit(file_record, p) for p in sources]
+        payloads = [j.result() for j in imu_jobs]
+        rtk_channels = rtk_job.result()
+        records = [j.result() for j in record_jobs]
     channels: list[ChannelStream] = []
     timeline = _imu_timeline(exports, fixes)  # one timeline: coarse UTC for the IMU clocks
-    for e in exports:
-        fields = e.data.drop("line", "device_time_ns")
+    for e, payload in zip(exports, payloads, strict=True):
         channels.append(
             ChannelStream(
                 imu_topic(e.imu_id),
                 SCHEMA_RAW_IMU,
                 _schema_bytes(SCHEMA_RAW_IMU),
                 e.data["device_time_ns"].to_numpy() + timeline[e.imu_id].offset_ns,
-                json_payloads(fields),
+                payload,
                 {
                     "clock": f"dot_device:{e.device_tag or e.imu_id}",
                     "clock_note": "device time = unwrapped SampleTimeFine (us) * 1000 "
@@ -309,12 +326,12 @@ def write_raw_mcap(
                 },
             )
         )
-    channels.extend(_rtk_channels(fixes))
+    channels.extend(rtk_channels)
     meta = _recording_meta(
         recording,
         "raw",
         ids,
-        [*(e.path for e in exports), fixes.path],
+        records,
         units={
             "accel": "m/s^2",
             "gyro": "deg/s",
