@@ -399,7 +399,8 @@ def read_dot_csv(path: Path, imu_id: str | None = None) -> DotExport:
     # Byte offset of the first data line.
     offset = 0
     for _ in range(header_idx + 1):
-        offset = raw.index(b"\n", offset) + 1
+        nl = raw.find(b"\n", offset)
+        offset = len(raw) if nl < 0 else nl + 1  # a header without its newline: no rows
     body = raw[offset:]
     if b"\r" in body:
         body = body.replace(b"\r", b"")

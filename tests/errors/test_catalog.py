@@ -459,6 +459,13 @@ def _(c: Ctx) -> Case:
     return Case(["ingest", "--imu", p, "--rtk", c.real.pos, "--out", c.d / "o.mcap"], ["imu_4.csv"])
 
 
+@case("ingest", "csv header without its newline")
+def _(c: Ctx) -> Case:
+    p = c.d / "imu_4.csv"
+    p.write_text("".join(_csv_lines(c)[:2]).rstrip("\n"))
+    return Case(["ingest", "--imu", p, "--rtk", c.real.pos, "--out", c.d / "o.mcap"], ["imu_4.csv"])
+
+
 @case("ingest", "csv gyro column missing")
 def _(c: Ctx) -> Case:
     lines = _csv_lines(c)

@@ -263,6 +263,10 @@ def test_no_header_and_empty_file(tmp_path):
     p.write_text("PacketCounter,SampleTimeFine,Acc_X,Acc_Y,Acc_Z,Gyr_X,Gyr_Y,Gyr_Z\n")
     with pytest.raises(InputFormatError, match="no data rows"):
         read_dot_csv(p)
+    # The header as the file's last bytes, without its newline (found by tests/errors/test_fuzz)
+    p.write_text("sep=,\nPacketCounter,SampleTimeFine,Acc_X,Acc_Y,Acc_Z,Gyr_X,Gyr_Y,Gyr_Z,")
+    with pytest.raises(InputFormatError, match="no data rows"):
+        read_dot_csv(p)
 
 
 @settings(
