@@ -410,8 +410,12 @@ def read_dot_csv(path: Path, imu_id: str | None = None) -> DotExport:
     starts, ends = _line_bounds(body)
     lengths = ends - starts
     arr = np.frombuffer(body, dtype=np.uint8)
-    commas = np.flatnonzero(arr == 44)
-    n_commas = np.searchsorted(commas, ends) - np.searchsorted(commas, starts)
+    # Commas per line in one pass: the sum from a line's start to the next line's start
+    # (its newline is no comma; the starts strictly increase and lie inside the body).
+    comma = (arr == 44).view(np.uint8)
+    n_commas = (
+        np.add.reduceat(comma, starts, dtype=np.int64) if starts.size else np.zeros(0, np.int64)
+    )
     # Content length without trailing ", " padding decides the field count.
     blank = lengths == 0
     # Trailing blank lines at the end are harmless; strip them.
