@@ -142,6 +142,7 @@ def main() -> None:
                     str(tmp / "fleet" / f"{f['name']}.mcap"),
                     str(d / f"{f['name']}.parquet"),
                     pipe,
+                    None,  # no import: the fleet's MCAPs are there
                 )
                 for f in fleet
             ]

@@ -1,15 +1,19 @@
 """bench/ helpers: the Parquet lower bound writes the project's windows; growth inputs continue counters.
 
 Real data: the public dataset's published arrays (g, f, h, morpi_train/j) and the
-raw export raw_imu_g_4.csv with the sample's RTK log.
+raw export raw_imu_g_4.csv with the sample's RTK log; the Ray bench's fleet is generated
+by the bench from the sample's raw files.
 """
 
 from __future__ import annotations
 
+import json
+import subprocess
 import sys
 from pathlib import Path
 
 import pyarrow.parquet as pq
+import pytest
 import yaml
 
 from morpinet_data.contracts import import_published_job
@@ -44,3 +48,19 @@ def test_lower_bound_writes_the_projects_windows(tmp_path, data_root):
         assert bound.equals(ours), r.name
         total += ours.num_rows
     assert rows == total > 0
+
+
+def test_ray_bench_runs_the_windows_stage_on_a_small_fleet(tmp_path, data_root):
+    """bench/ray_bench.py end to end on two generated recordings (it calls the windows
+    worker directly, so a change of the worker's arguments shows here, not in make bench)."""
+    pytest.importorskip("ray")
+    out = tmp_path / "ray.json"
+    bench = Path(__file__).resolve().parents[1] / "bench" / "ray_bench.py"
+    cmd = [sys.executable, str(bench), "--data", str(data_root), "--out", str(out), "--fleet", "2"]
+    r = subprocess.run(cmd, capture_output=True, text=True, check=False, timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    doc = json.loads(out.read_text())
+    assert doc["fleet_recordings"] == 2
+    for n in (1, 2):
+        assert doc["local"][f"jobs_{n}"]["recordings_per_s"] > 0
+        assert doc["ray"][f"workers_{n}"]["recordings_per_s"] > 0
