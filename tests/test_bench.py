@@ -2,7 +2,7 @@
 
 Real data: the public dataset's published arrays (g, f, h, morpi_train/j) and the
 raw export raw_imu_g_4.csv with the sample's RTK log; the Ray bench's fleet is generated
-by the bench from the sample's raw files.
+from the public dataset (morpinet_data.fleet: time-shifted, rotated, IMUs mixed).
 """
 
 from __future__ import annotations
