@@ -103,14 +103,19 @@ def _summary(x: npt.NDArray[np.floating]) -> JSONObject:
     }
 
 
-WindowColumns = tuple[npt.NDArray[np.float64], npt.NDArray[np.int32], npt.NDArray[np.float32]]
+WindowColumns = tuple[
+    npt.NDArray[np.float64], npt.NDArray[np.int32] | None, npt.NDArray[np.float32] | None
+]
 
 
-def window_columns(table: pa.Table) -> WindowColumns:
-    """``dist_m`` (rows,), ``flags`` (rows,) and the flat float32 ``samples`` of a windows
-    table: what :func:`card_extras` needs of it."""
+def window_columns(table: pa.Table, split: str) -> WindowColumns:
+    """What :func:`card_extras` needs of a windows table: ``dist_m`` (rows,) and, for the
+    training split only (its statistics), ``flags`` (rows,) and the flat float32 ``samples``."""
+    dist = table.column("dist_m").to_numpy()
+    if split != "train":
+        return dist, None, None
     flat = table.column("samples").combine_chunks().values.to_numpy(zero_copy_only=False)
-    return table.column("dist_m").to_numpy(), table.column("flags").to_numpy(), flat
+    return dist, table.column("flags").to_numpy(), flat
 
 
 def card_extras(
@@ -139,7 +144,7 @@ def card_extras(
             "split": split,
         }
         x = d = None
-        if split == "train" and dist.size:
+        if split == "train" and dist.size and flags is not None and flat is not None:
             clean = flags == 0
             x, d = flat.reshape(-1, n_ch, samples_per_window)[clean], dist[clean]
         return f"{WINDOWS_DIR}/{name}", record, dist, x, d

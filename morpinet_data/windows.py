@@ -299,7 +299,7 @@ def _one_recording(args: _Job) -> dict[str, Any]:
         "_sum": sums.tolist(),
         "_sumsq": sumsq.tolist(),
         "_n": count,
-        "_columns": window_columns(table),  # for the card's statistics (card_extras)
+        "_columns": window_columns(table, rec.split),  # the card's statistics (card_extras)
     }
 
 
