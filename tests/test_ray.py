@@ -18,7 +18,11 @@ import yaml
 
 ray = pytest.importorskip("ray")
 
-from morpinet_data.contracts import read_synced, write_published_mcap  # noqa: E402
+from morpinet_data.contracts import (  # noqa: E402
+    SYNCED_IMU_CHANNELS,
+    read_synced,
+    write_published_mcap,
+)
 from morpinet_data.engine import Engine  # noqa: E402
 from morpinet_data.ingest.published import load_published  # noqa: E402
 from morpinet_data.pipeline import load_pipeline  # noqa: E402
@@ -71,15 +75,7 @@ def test_ray_read_mcap_gives_the_project_readers_imu_values(build):
     assert set(imu["message_encoding"]) == {"json"}
     assert set(imu["schema_name"]) == {"morpinet.SyncedImu"}
     data = imu["data"].tolist()
-    cols = (
-        "accel_x_mps2",
-        "accel_y_mps2",
-        "accel_z_mps2",
-        "gyro_x_rps",
-        "gyro_y_rps",
-        "gyro_z_rps",
-    )
-    values = np.array([[d[c] for c in cols] for d in data])
+    values = np.array([[d[c] for c in SYNCED_IMU_CHANNELS] for d in data])
     np.testing.assert_array_equal(values, ours.imu["4"])
     np.testing.assert_array_equal(imu["log_time"].to_numpy(), ours.imu_time_ns["4"])
     np.testing.assert_array_equal([d["packet_counter"] for d in data], ours.source_index["4"])
