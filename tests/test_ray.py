@@ -85,6 +85,24 @@ def test_ray_read_mcap_gives_the_project_readers_imu_values(build):
     )
 
 
+def test_engine_ray_imports_and_windows_in_one_task(build, data_root, tmp_path):
+    """windows --import-published on Ray: each task imports its recording, then windows it;
+    the same MCAPs, Parquet files and dataset.json as the two stages done locally."""
+    pipe = load_pipeline(build / "pipelines" / "t.yaml", data_root)
+    ref = build_dataset(pipe, build, tmp_path / "ref", jobs=1)
+    fused = tmp_path / "fused"
+    card = build_dataset(pipe, fused, fused / "datasets" / "t", engine=RAY2, import_published=True)
+    assert card == ref
+    for name, _ in RECS:
+        rel = Path("mcap") / "synced" / "published" / f"{name}.mcap"
+        assert (fused / rel).read_bytes() == (build / rel).read_bytes(), name
+        assert (fused / rel).with_suffix(".arrays").is_file()
+    for f in sorted((tmp_path / "ref" / "windows").iterdir()):
+        assert f.read_bytes() == (fused / "datasets" / "t" / "windows" / f.name).read_bytes()
+    ours = (fused / "datasets" / "t" / "dataset.json").read_bytes()
+    assert ours == (tmp_path / "ref" / "dataset.json").read_bytes()
+
+
 def test_engine_ray_windows_equal_local_rows_and_bytes(build, data_root):
     """build_dataset on Ray (one task per recording) = local: the same rows, the same files."""
     pipe = load_pipeline(build / "pipelines" / "t.yaml", data_root)
