@@ -48,7 +48,12 @@ from morpinet_data.contracts import SYNCED_IMU_CHANNELS, SyncedRecording
 from morpinet_data.dataset_card import card_extras, window_columns, write_readme
 from morpinet_data.errors import InputFormatError, MorpinetError
 from morpinet_data.handoff import handoff_path, synced_for_windows
-from morpinet_data.ingest.published import SAMPLES_PER_EPOCH, published_files, synced_is_current
+from morpinet_data.ingest.published import (
+    SAMPLES_PER_EPOCH,
+    load_published,
+    published_files,
+    synced_is_current,
+)
 from morpinet_data.layout import DATASET_CARD, BuildLayout
 from morpinet_data.pipeline import CleaningConfig, Pipeline, Recording, WindowConfig
 from morpinet_data.records import DatasetCard
@@ -353,6 +358,9 @@ def build_dataset(
             rtk, imus = published_files(pipe.data_root, r.name)
             sources = [rtk, *imus.values()]
             if not synced_is_current(sources, mcap):
+                # Shapes checked before any work (as import-published does): a broken
+                # array fails here, before another recording's MCAP is written.
+                load_published(pipe.data_root, r.name, check_values=False)
                 root = str(pipe.data_root)
                 size[r.name] = sum(p.stat().st_size for p in sources)
         if root is None:

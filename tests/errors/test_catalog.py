@@ -950,6 +950,15 @@ def _(c: Ctx) -> Case:
     )
 
 
+@case("windows", "--import-published: imu npy truncated")
+def _(c: Ctx) -> Case:
+    p = _mini(c)
+    root = _root_copy(c)
+    _replace(root / "dataset/syncdata/morpi_train/imu/IMU_j.npy", "truncate")
+    args = ["windows", p, "--data", root, "--build", c.d / "b", "--import-published"]
+    return Case(args, ["IMU_j.npy"])
+
+
 @case("windows", "synced mcap corrupt")
 def _(c: Ctx) -> Case:
     p = _mini(c)
