@@ -5,8 +5,8 @@ One rule per stage with real file targets, so make decides what is out of date:
 * raw recordings: ``ingest`` (their files -> ``$(BUILD)/mcap/raw/<rec>.mcap``); ``sync``
   is the Makefile's pattern rule ``$(BUILD)/mcap/synced/%.mcap``;
 * published recordings: one grouped rule (``&:``) for all of them
-  (``import-published``, for whoever asks for those files: ``make import``, a path);
-  the import re-imports only the trajectories whose MCAP is older than its arrays;
+  (``import-published``, for whoever asks for one of those files by name); the import
+  re-imports only the trajectories whose MCAP is older than its arrays;
 * windows: ``$(BUILD)/datasets/<pipeline>/dataset.json`` from every synced MCAP
   of a raw recording, the published recordings' arrays and
   ``$(BUILD)/pipelines/<name>.dataset.sha256``, in ``$(JOBS)`` workers. With
