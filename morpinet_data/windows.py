@@ -48,12 +48,7 @@ from morpinet_data.contracts import SYNCED_IMU_CHANNELS, SyncedRecording
 from morpinet_data.dataset_card import card_extras, window_columns, write_readme
 from morpinet_data.errors import InputFormatError, MorpinetError
 from morpinet_data.handoff import handoff_path, synced_for_windows
-from morpinet_data.ingest.published import (
-    SAMPLES_PER_EPOCH,
-    load_published,
-    published_files,
-    synced_is_current,
-)
+from morpinet_data.ingest.published import SAMPLES_PER_EPOCH, load_published, synced_is_current
 from morpinet_data.layout import DATASET_CARD, BuildLayout
 from morpinet_data.pipeline import CleaningConfig, Pipeline, Recording, WindowConfig
 from morpinet_data.records import DatasetCard
@@ -346,23 +341,21 @@ def build_dataset(
     stage = out.parent / f".{out.name}.partial"
     if stage.exists():
         shutil.rmtree(stage)
-    if import_published and pipe.data_root is None:
-        raise MorpinetError("windows --import-published needs the dataset root (--data)")
+    # (A published recording is available only with a dataset root: pipe.data_root.)
+    data_root = pipe.data_root if import_published else None
     jobs_list: list[_Job] = []
     size: dict[str, int] = {}  # bytes of each job's input (the arrays it imports, or its MCAP)
     for r in recs:
         mcap = synced_mcap_path(r, build)
         root = None
-        if import_published and r.source == "published":
-            assert pipe.data_root is not None
-            rtk, imus = published_files(pipe.data_root, r.name)
-            sources = [rtk, *imus.values()]
-            if not synced_is_current(sources, mcap):
-                # Shapes checked before any work (as import-published does): a broken
-                # array fails here, before another recording's MCAP is written.
-                load_published(pipe.data_root, r.name, check_values=False)
-                root = str(pipe.data_root)
-                size[r.name] = sum(p.stat().st_size for p in sources)
+        if data_root is not None and r.source == "published":
+            # As import-published does: shapes checked before any work (a broken array
+            # fails here, before another recording's MCAP is written), then the import
+            # is due only where the MCAP is missing or older than the arrays.
+            traj = load_published(data_root, r.name, check_values=False)
+            if not synced_is_current(traj.files, mcap):
+                root = str(data_root)
+                size[r.name] = sum(p.stat().st_size for p in traj.files)
         if root is None:
             if not mcap.exists():
                 raise MorpinetError(
