@@ -29,9 +29,9 @@ if str(REPO) not in sys.path:
 import numpy as np  # noqa: E402
 import pyarrow.parquet as pq  # noqa: E402
 
+from morpinet_data.atomic import atomic_output  # noqa: E402
 from morpinet_data.contracts import SyncedRecording, imu_sample_times_ns, published_arrays  # noqa: E402
 from morpinet_data.ingest.published import load_published  # noqa: E402
-from morpinet_data.mcap_io import atomic_output  # noqa: E402
 from morpinet_data.pipeline import Pipeline, load_pipeline  # noqa: E402
 from morpinet_data.windows import recording_windows, window_table  # noqa: E402
 

@@ -228,8 +228,7 @@ def subprocess_rm(path: Path) -> None:
 
 def bench_growth(csv: Path, rtk: Path, tmp: Path, repeat: int = 3) -> dict[str, object]:
     """Ingest, sync and windows at 1x, 4x, 16x recording length (bench/growth.py)."""
-    sys.path.insert(0, str(REPO / "bench"))
-    import growth
+    import growth  # bench/, this script's folder, is on sys.path
 
     return growth.run_growth(csv, rtk, tmp / "growth", repeat=repeat)
 
@@ -351,8 +350,7 @@ def bench_evaluate(build: Path, data: Path) -> dict[str, float]:
 def bench_train(ds: Path) -> dict[str, object]:
     """``bench/train_speed.py``'s figures: epoch (load + 1 epoch + validation) quiet and
     beside one busy process, and D-Net batch-1 latency, both ways."""
-    sys.path.insert(0, str(REPO / "bench"))
-    import train_speed
+    import train_speed  # bench/, this script's folder, is on sys.path
 
     res = train_speed.measure(ds)
     return {"train_epoch_s": min(res["epoch_s"]), "train_speed": res}  # type: ignore[type-var]

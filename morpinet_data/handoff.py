@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from morpinet_data.atomic import atomic_output
 from morpinet_data.contracts import (
     PublishedArrays,
     SyncedRecording,
@@ -43,7 +44,7 @@ from morpinet_data.contracts import (
     sha256_file,
 )
 from morpinet_data.ingest.published import SAMPLES_PER_EPOCH, PublishedTrajectory
-from morpinet_data.mcap_io import IMU_TOPIC_PREFIX, TOPIC_RTK_NED, atomic_output
+from morpinet_data.mcap_io import IMU_TOPIC_PREFIX, TOPIC_RTK_NED
 
 __all__ = [
     "FORMAT",
