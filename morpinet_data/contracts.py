@@ -633,11 +633,13 @@ def write_synced_mcap(
     )
 
 
-def import_published_one(root: Path, name: str, out: Path) -> str:
+def import_published_one(root: Path, name: str, out: Path) -> tuple[str, SyncedRecording | None]:
     """Import published trajectory ``name`` to the synced MCAP ``out`` and its hand-off.
 
     Returns:
-        the MCAP's sha256 (hex), as its writer hashed it.
+        the MCAP's sha256 (hex), as its writer hashed it, and the synced recording
+        as ``windows`` reads it from the hand-off (from memory; see
+        :func:`morpinet_data.handoff.write_handoff`).
     """
     from morpinet_data.handoff import write_published_handoff
     from morpinet_data.ingest.published import load_published
@@ -645,8 +647,7 @@ def import_published_one(root: Path, name: str, out: Path) -> str:
     traj = load_published(Path(root), name)
     arrays = published_arrays(traj)
     digest = write_published_mcap(Path(out), traj, arrays)
-    write_published_handoff(Path(out), traj, arrays, digest)  # what was just written, for `windows`
-    return digest
+    return digest, write_published_handoff(Path(out), traj, arrays, digest)
 
 
 def import_published_job(args: tuple[str, str, str]) -> str:

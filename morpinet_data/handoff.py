@@ -44,7 +44,7 @@ from morpinet_data.contracts import (
     sha256_file,
 )
 from morpinet_data.ingest.published import SAMPLES_PER_EPOCH, PublishedTrajectory
-from morpinet_data.mcap_io import IMU_TOPIC_PREFIX, TOPIC_RTK_NED
+from morpinet_data.mcap_io import IMU_TOPIC_PREFIX, TOPIC_RTK_NED, McapContents
 
 __all__ = [
     "FORMAT",
@@ -75,7 +75,7 @@ def write_handoff(
         str, tuple[npt.NDArray[np.int64], npt.NDArray[np.int64], npt.NDArray[np.float64]]
     ],
     mcap_sha256: str | None = None,
-) -> Path:
+) -> SyncedRecording | None:
     """Write the hand-off of ``mcap`` (already written) atomically.
 
     Args:
@@ -84,6 +84,10 @@ def write_handoff(
         imus: IMU id -> (log times ns, packet_counter, (12 M, 6) values), the
             ``/imu/<id>`` channels exactly as written.
         mcap_sha256: the MCAP's sha256 as its writer returned it (default: hash the file).
+
+    Returns:
+        what :func:`read_handoff` gives for the file just written (the same arrays,
+        in the same layout), from memory: a caller that windows next reads nothing back.
     """
     arrays: dict[str, npt.NDArray[Any]] = {
         "epoch_ns": np.asarray(epoch_ns, np.int64),
@@ -131,24 +135,18 @@ def write_handoff(
     }
     head = (json.dumps(header, separators=(",", ":")) + "\n").encode()
     base = -(-len(head) // _ALIGN) * _ALIGN
-    out = handoff_path(mcap)
-    with atomic_output(out) as f:
+    with atomic_output(handoff_path(mcap)) as f:
         f.write(head.ljust(base, b" "))
         for piece in pieces:
             f.write(piece)
-    return out
+    return _synced_from(mcap, _open_contract(mcap, "synced", "a synced MCAP"), arrays, quality)
 
 
-def synced_for_windows(mcap: Path, mcap_sha256: str | None = None) -> tuple[SyncedRecording, str]:
-    """The synced recording of ``mcap`` and the MCAP's sha256, via its hand-off when valid.
-
-    ``mcap_sha256``: the hash its writer returned, when this process just wrote it
-    (default: hash the file as it is now).
-    """
+def synced_for_windows(mcap: Path) -> tuple[SyncedRecording, str]:
+    """The synced recording of ``mcap`` and the MCAP's sha256, via its hand-off when valid."""
     from morpinet_data.contracts import read_synced
 
-    # The card lists the hash; the hand-off must name it.
-    digest = mcap_sha256 if mcap_sha256 is not None else sha256_file(mcap)
+    digest = sha256_file(mcap)  # the card lists it; the hand-off must name it
     return read_handoff(mcap, digest) or read_synced(mcap), digest
 
 
@@ -157,11 +155,12 @@ def write_published_handoff(
     traj: PublishedTrajectory,
     arrays: PublishedArrays | None = None,
     mcap_sha256: str | None = None,
-) -> Path:
+) -> SyncedRecording | None:
     """The hand-off of a published import (:func:`write_published_mcap` just wrote ``mcap``).
 
     ``arrays`` and ``mcap_sha256``: what the import used and its writer returned
-    (default: recomputed from ``traj`` and the file).
+    (default: recomputed from ``traj`` and the file). Returns what
+    :func:`write_handoff` returns.
     """
     epoch_ns, imus = arrays if arrays is not None else published_arrays(traj)
     m = epoch_ns.size
@@ -214,6 +213,18 @@ def read_handoff(mcap: Path, mcap_sha256: str) -> SyncedRecording | None:
         quality = [str(q) for q in header["quality"]]
     except (OSError, ValueError, KeyError, TypeError):
         return None
+    return _synced_from(mcap, (contents, rec, imu_topics), data, quality)
+
+
+def _synced_from(
+    mcap: Path,
+    contract: tuple[McapContents, dict[str, str], list[str]],
+    data: Mapping[str, npt.NDArray[Any]],
+    quality: list[str],
+) -> SyncedRecording | None:
+    """The synced recording of hand-off arrays, or None unless they agree with the
+    MCAP's summary (``contract``: what ``_open_contract`` read of it)."""
+    contents, rec, imu_topics = contract
     if len(quality) != data["epoch_ns"].shape[0]:
         return None
     ids = [t[len(IMU_TOPIC_PREFIX) :] for t in imu_topics]

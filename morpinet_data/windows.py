@@ -244,14 +244,15 @@ def _one_recording(args: _Job) -> dict[str, Any]:
     """
     rec, mcap_s, out_s, pipe, import_root = args
     mcap, out = Path(mcap_s), Path(out_s)
-    written = None
-    if import_root is not None:
+    synced: SyncedRecording | None = None
+    if import_root is not None:  # the arrays just written, and the writer's hash
         from morpinet_data.contracts import import_published_one
 
-        written = import_published_one(Path(import_root), rec.name, mcap)
-    # The import's hand-off of the arrays it wrote to exactly these MCAP bytes, else
-    # the MCAP's messages (see morpinet_data.handoff); digest: the MCAP's sha256.
-    synced, digest = synced_for_windows(mcap, written)
+        digest, synced = import_published_one(Path(import_root), rec.name, mcap)
+    if synced is None:
+        # The import's hand-off of the arrays it wrote to exactly these MCAP bytes, else
+        # the MCAP's messages (see morpinet_data.handoff); digest: the MCAP's sha256.
+        synced, digest = synced_for_windows(mcap)
     w = recording_windows(synced, rec.split, pipe.windows, pipe.cleaning)
     table = window_table(rec, synced, w, pipe.windows)
     with atomic_output(out) as f:
