@@ -267,7 +267,9 @@ def _rewrite(src: Path, dst: Path, ops: list[tuple[str, int, int, int]]) -> None
         if op in ("drop", "set", "time"):
             m = msgs[a % len(msgs)]
             if op == "time":
-                m[1] = [0, 2**63 - 1, m[1] - 10**9, m[1] + 1][b % 4]
+                # (1 s earlier at most down to 0: a message timed twice may be at 0
+                # already, and MCAP log times are unsigned)
+                m[1] = [0, 2**63 - 1, max(m[1] - 10**9, 0), m[1] + 1][b % 4]
                 continue
             obj = json.loads(m[3])
             if not obj:
