@@ -28,6 +28,7 @@ import numpy as np
 import numpy.typing as npt
 import pyarrow as pa
 
+from morpinet_data.arrow import to_numpy
 from morpinet_data.contracts import IMU_RATE_HZ, SYNCED_IMU_CHANNELS, sha256_file
 from morpinet_data.engine import usable_cpus
 from morpinet_data.layout import DATASET_README, WINDOWS_DIR
@@ -111,11 +112,11 @@ WindowColumns = tuple[
 def window_columns(table: pa.Table, split: str) -> WindowColumns:
     """What :func:`card_extras` needs of a windows table: ``dist_m`` (rows,) and, for the
     training split only (its statistics), ``flags`` (rows,) and the flat float32 ``samples``."""
-    dist = table.column("dist_m").to_numpy()
+    dist = to_numpy(table.column("dist_m"))
     if split != "train":
         return dist, None, None
-    flat = table.column("samples").combine_chunks().values.to_numpy(zero_copy_only=False)
-    return dist, table.column("flags").to_numpy(), flat
+    flat = to_numpy(table.column("samples").combine_chunks().flatten())
+    return dist, to_numpy(table.column("flags")), flat
 
 
 def card_extras(

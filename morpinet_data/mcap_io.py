@@ -55,6 +55,7 @@ from mcap.records import (
 )
 
 from morpinet_data import __version__
+from morpinet_data.arrow import binary_array, from_numpy
 from morpinet_data.atomic import atomic_output  # re-exported: the writers' atomic file
 from morpinet_data.engine import usable_cpus
 from morpinet_data.errors import InputFormatError, MorpinetError
@@ -203,7 +204,7 @@ def json_payloads(frame: pl.DataFrame, raw: Sequence[str] = ()) -> PayloadArray:
         else:
             raise TypeError(f"column {name!r}: unsupported type {dtype}")
     if not parts:
-        return PayloadArray(pa.array([b"{}"] * frame.height, pa.large_binary()))
+        return PayloadArray(binary_array([b"{}"] * frame.height))
     parts.append(pl.lit("}"))
     text = frame.select(pl.concat_str(parts).alias("j")).to_series()
     return PayloadArray(text.to_arrow())
@@ -246,8 +247,7 @@ def _payload_array(payloads: Sequence[bytes]) -> pa.LargeBinaryArray:
     bad = next((p for p in items if not isinstance(p, bytes | bytearray | memoryview)), None)
     if bad is not None:
         raise TypeError(f"payloads must be bytes, got {type(bad).__name__}")
-    out: pa.LargeBinaryArray = pa.array(items, type=pa.large_binary())
-    return out
+    return binary_array(items)
 
 
 def _message_records(
@@ -268,7 +268,7 @@ def _message_records(
         return pa.py_buffer(b""), np.zeros(1, np.int64), np.zeros(0, np.int64)
     arrays = [_payload_array(ch.payloads) for ch in channels if len(ch.payloads)]
     merged = pa.concat_arrays(arrays) if len(arrays) > 1 else arrays[0]
-    payloads = merged.take(pa.array(order)) if (np.diff(order) != 1).any() else merged
+    payloads = merged.take(from_numpy(order)) if (np.diff(order) != 1).any() else merged
     p_off = np.frombuffer(payloads.buffers()[1], np.int64, n + 1, payloads.offset * 8)
     sizes = np.diff(p_off)
     head = np.empty(n, _MSG_HEADER_DTYPE)
@@ -281,7 +281,7 @@ def _message_records(
     heads = pa.FixedSizeBinaryArray.from_buffers(
         pa.binary(_MSG_HEADER_DTYPE.itemsize), n, [None, pa.py_buffer(head.tobytes())]
     ).cast(pa.large_binary())
-    joined = pc.binary_join_element_wise(heads, payloads, pa.scalar(b"", pa.large_binary()))
+    joined = pc.binary_join_element_wise(heads, payloads, binary_array([b""])[0])
     offsets = np.frombuffer(joined.buffers()[1], np.int64, n + 1, joined.offset * 8)
     data = joined.buffers()[2]
     return data, offsets - offsets[0], sizes
@@ -688,7 +688,7 @@ def _chunk_messages(
         sel = np.isin(owner, list(g.channels))
         if not sel.any():
             continue
-        picked = runs.take(pa.array(2 * np.flatnonzero(sel) + 1))
+        picked = runs.take(from_numpy(2 * np.flatnonzero(sel) + 1))
         p_off = np.frombuffer(picked.buffers()[1], np.int64, len(picked) + 1)
         g.times.append(times[sel])
         g.owners.append(owner[sel])

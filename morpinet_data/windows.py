@@ -43,6 +43,8 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from morpinet_data import __version__
+from morpinet_data.arrow import from_numpy, repeat_string
+from morpinet_data.arrow import table as arrow_table
 from morpinet_data.atomic import atomic_output, check_output_paths
 from morpinet_data.contracts import SYNCED_IMU_CHANNELS, SyncedRecording
 from morpinet_data.dataset_card import card_extras, window_columns, write_readme
@@ -203,24 +205,24 @@ def window_table(
     for imu_id in sorted(synced.imu, key=lambda s: (len(s), s)):
         x = synced.imu[imu_id].astype(np.float32)[idx]  # (n, 24, 6)
         flat = np.ascontiguousarray(x.transpose(0, 2, 1)).reshape(-1)
-        samples = pa.FixedSizeListArray.from_arrays(pa.array(flat, pa.float32()), 6 * win.samples)
-        dh = pa.array(w.dheading_rad, pa.float64(), mask=np.isnan(w.dheading_rad))
+        samples = pa.FixedSizeListArray.from_arrays(from_numpy(flat), 6 * win.samples)
+        dh = from_numpy(w.dheading_rad.astype(np.float64), mask=np.isnan(w.dheading_rad))
         parts.append(
-            pa.table(
+            arrow_table(
                 [
-                    pa.repeat(pa.scalar(rec.name), n),
-                    pa.repeat(pa.scalar(imu_id), n),
-                    pa.repeat(pa.scalar(rec.split), n),
-                    pa.array(np.arange(n, dtype=np.int32)),
-                    pa.array(w.start_epoch.astype(np.int32)),
-                    pa.array(w.start_ns.astype(np.int64)),
+                    repeat_string(rec.name, n),
+                    repeat_string(imu_id, n),
+                    repeat_string(rec.split, n),
+                    from_numpy(np.arange(n, dtype=np.int32)),
+                    from_numpy(w.start_epoch.astype(np.int32)),
+                    from_numpy(w.start_ns.astype(np.int64)),
                     samples,
-                    pa.array(w.dist_m),
-                    pa.array(w.heading_rad),
+                    from_numpy(w.dist_m),
+                    from_numpy(w.heading_rad),
                     dh,
-                    pa.array(w.flags),
+                    from_numpy(w.flags),
                 ],
-                schema=WINDOW_SCHEMA,
+                WINDOW_SCHEMA,
             )
         )
     return pa.concat_tables(parts) if parts else WINDOW_SCHEMA.empty_table()
