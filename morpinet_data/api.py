@@ -147,7 +147,13 @@ def ingest(
     """
     import re
 
-    from morpinet_data.contracts import write_raw_mcap
+    from morpinet_data.contracts import (
+        EncodedExport,
+        EncodedFixes,
+        encode_export,
+        encode_fixes,
+        write_encoded_raw_mcap,
+    )
     from morpinet_data.ingest.dot_csv import read_dot_csv
     from morpinet_data.ingest.rtk import read_rtk_log
 
@@ -165,18 +171,26 @@ def ingest(
     from morpinet_data.engine import usable_cpus
 
     total = len(specs) + 2
+    def read_export(path: Path, imu_id: str | None) -> EncodedExport:
+        return encode_export(read_dot_csv(path, imu_id=imu_id))
+
+    def read_fixes() -> EncodedFixes:
+        return encode_fixes(read_rtk_log(Path(rtk), date=date))
+
     # Every export and the RTK log are read at once in threads (the parsers run in
-    # polars and numpy, without the GIL); results and the first error come in the
+    # polars and numpy, without the GIL), each encoded into its messages in the thread
+    # that parsed it, as soon as it is parsed; results and the first error come in the
     # order of the inputs, so messages do not depend on timing.
     with ThreadPoolExecutor(max_workers=usable_cpus(len(specs) + 1)) as pool:
-        rtk_job = pool.submit(read_rtk_log, Path(rtk), date=date)
-        jobs = [pool.submit(read_dot_csv, Path(p), imu_id=i) for i, p in specs]
-        exports = []
+        rtk_job = pool.submit(read_fixes)
+        jobs = [pool.submit(read_export, Path(p), i) for i, p in specs]
+        encoded = []
         for i, ((_, path), job) in enumerate(zip(specs, jobs, strict=True)):
             _tick(progress, i, total, f"reading {Path(path).name}")
-            exports.append(job.result())
+            encoded.append(job.result())
         _tick(progress, len(specs), total, f"reading {Path(rtk).name}")
-        fixes = rtk_job.result()
+        rtk_encoded = rtk_job.result()
+    exports, fixes = [e.export for e in encoded], rtk_encoded.fixes
     ids = [e.imu_id for e in exports]
     if len(set(ids)) != len(ids):
         raise MorpinetError(
@@ -184,7 +198,7 @@ def ingest(
             path=exports[-1].path,
         )
     _tick(progress, len(specs) + 1, total, f"writing {Path(out).name}")
-    write_raw_mcap(Path(out), recording or Path(out).stem, exports, fixes)
+    write_encoded_raw_mcap(Path(out), recording or Path(out).stem, encoded, rtk_encoded)
     _tick(progress, total, total, "done")
     return IngestResult(out=Path(out), exports=exports, fixes=fixes)
 

@@ -43,6 +43,7 @@ from morpinet_data.mcap_io import (
     TOPIC_RTK_STATUS,
     ChannelStream,
     McapContents,
+    PayloadArray,
     imu_topic,
     json_payloads,
     read_mcap,
@@ -58,10 +59,14 @@ __all__ = [
     "SCHEMA_DIR",
     "SCHEMA_NAMES",
     "SYNCED_IMU_CHANNELS",
+    "EncodedExport",
+    "EncodedFixes",
     "PublishedArrays",
     "RawImuStream",
     "RawRecording",
     "SyncedRecording",
+    "encode_export",
+    "encode_fixes",
     "file_record",
     "import_published_job",
     "import_published_one",
@@ -72,6 +77,7 @@ __all__ = [
     "read_synced",
     "schema_names",
     "sha256_file",
+    "write_encoded_raw_mcap",
     "write_published_mcap",
     "write_raw_mcap",
     "write_synced_mcap",
@@ -274,6 +280,41 @@ def _imu_timeline(exports: Sequence[DotExport], fixes: RtkFixes) -> dict[str, Im
     return estimate_imu_timeline(clocks, lo, hi)
 
 
+@dataclass(frozen=True)
+class EncodedExport:
+    """A parsed DOT export with its raw-contract messages and provenance record.
+
+    Attributes:
+        export: the parsed export.
+        payloads: one JSON message per kept row (:func:`encode_export`).
+        record: the source file's :func:`file_record`.
+    """
+
+    export: DotExport
+    payloads: PayloadArray
+    record: dict[str, object]
+
+
+@dataclass(frozen=True)
+class EncodedFixes:
+    """A parsed RTK log with its raw-contract channels and provenance record."""
+
+    fixes: RtkFixes
+    channels: list[ChannelStream]
+    record: dict[str, object]
+
+
+def encode_export(export: DotExport) -> EncodedExport:
+    """The raw ``/imu/<id>`` messages of ``export`` (JSON, one per row) and its file record."""
+    payloads = json_payloads(export.data.drop("line", "device_time_ns"))
+    return EncodedExport(export, payloads, file_record(export.path))
+
+
+def encode_fixes(fixes: RtkFixes) -> EncodedFixes:
+    """The raw RTK channels of ``fixes`` (``/rtk/fix``, ``/rtk/status``) and its file record."""
+    return EncodedFixes(fixes, _rtk_channels(fixes), file_record(fixes.path))
+
+
 def write_raw_mcap(
     out: Path, recording: str, exports: Sequence[DotExport], fixes: RtkFixes
 ) -> None:
@@ -285,25 +326,33 @@ def write_raw_mcap(
         exports: parsed DOT exports, one per IMU (ids unique).
         fixes: the parsed RTK log.
     """
-    ids = [e.imu_id for e in exports]
-    if len(set(ids)) != len(ids):
-        raise InputFormatError(out, None, f"IMU ids must be unique, got {ids}")
     from concurrent.futures import ThreadPoolExecutor
 
     from morpinet_data.engine import usable_cpus
 
-    sources = [*(e.path for e in exports), fixes.path]
     # The exports' JSON, the RTK channels and the source hashes at once: polars and
     # hashlib run without the GIL.
-    with ThreadPoolExecutor(max_workers=usable_cpus(len(exports) + 2)) as pool:
-        imu_jobs = [
-            pool.submit(json_payloads, e.data.drop("line", "device_time_ns")) for e in exports
-        ]
-        rtk_job = pool.submit(_rtk_channels, fixes)
-        record_jobs = [pool.submit(file_record, p) for p in sources]
-        payloads = [j.result() for j in imu_jobs]
-        rtk_channels = rtk_job.result()
-        records = [j.result() for j in record_jobs]
+    with ThreadPoolExecutor(max_workers=usable_cpus(len(exports) + 1)) as pool:
+        imu_jobs = [pool.submit(encode_export, e) for e in exports]
+        rtk_job = pool.submit(encode_fixes, fixes)
+        encoded = [j.result() for j in imu_jobs]
+        rtk = rtk_job.result()
+    write_encoded_raw_mcap(out, recording, encoded, rtk)
+
+
+def write_encoded_raw_mcap(
+    out: Path, recording: str, encoded: Sequence[EncodedExport], rtk: EncodedFixes
+) -> None:
+    """:func:`write_raw_mcap` of exports and fixes already encoded (:func:`encode_export`,
+    :func:`encode_fixes`), e.g. each in the thread that parsed it."""
+    exports = [e.export for e in encoded]
+    fixes = rtk.fixes
+    ids = [e.imu_id for e in exports]
+    if len(set(ids)) != len(ids):
+        raise InputFormatError(out, None, f"IMU ids must be unique, got {ids}")
+    payloads = [e.payloads for e in encoded]
+    rtk_channels = rtk.channels
+    records = [*(e.record for e in encoded), rtk.record]
     channels: list[ChannelStream] = []
     timeline = _imu_timeline(exports, fixes)  # one timeline: coarse UTC for the IMU clocks
     for e, payload in zip(exports, payloads, strict=True):

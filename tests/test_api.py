@@ -122,3 +122,19 @@ def test_export_onnx_and_bad_inputs(chain, tmp_path):
         api.load_model()
     with pytest.raises(MorpinetError, match=r"nope\.yaml: pipeline file not found"):
         api.windows(Path("nope.yaml"))
+
+
+def test_ingest_encodes_in_the_reader_threads_as_write_raw_mcap_does(sample_dir, tmp_path):
+    """api.ingest encodes each input in the thread that parsed it; the file equals the
+    one write_raw_mcap writes from the same parsed inputs (the sample's g IMUs + RTK)."""
+    from morpinet_data.contracts import write_raw_mcap
+    from morpinet_data.ingest.dot_csv import read_dot_csv
+    from morpinet_data.ingest.rtk import read_rtk_log
+
+    imus = [sample_dir / "raw_imu_g_4.csv.gz", sample_dir / "raw_imu_g_5.csv.gz"]
+    rtk = sample_dir / "rtk_g.nmea.gz"
+    res = api.ingest(imus, rtk, tmp_path / "a.mcap", recording="g")
+    write_raw_mcap(tmp_path / "b.mcap", "g", [read_dot_csv(p) for p in imus], read_rtk_log(rtk))
+    assert [e.imu_id for e in res.exports] == ["4", "5"]
+    assert res.fixes.data.height > 0
+    assert (tmp_path / "a.mcap").read_bytes() == (tmp_path / "b.mcap").read_bytes()
