@@ -27,13 +27,15 @@ the same).
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import ctypes
 import hashlib
 import io
 import json
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -223,6 +225,51 @@ def _split_indices(
     return np.flatnonzero(~val), np.flatnonzero(val)
 
 
+def deterministic_torch(threads: int) -> None:
+    """Set torch up for reproducible CPU training: ``threads`` intra-op threads and
+    deterministic algorithms, without their NaN-filling of every new tensor (each
+    kernel writes all of its output, so the fill changes only the time: ~10% of a
+    step). Process-wide torch settings, as ``torch.set_num_threads`` is."""
+    import torch
+
+    torch.set_num_threads(threads)
+    torch.use_deterministic_algorithms(True)
+    torch.utils.deterministic.fill_uninitialized_memory = False  # type: ignore[attr-defined]
+
+
+# glibc mallopt parameters and its defaults (malloc.h)
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+_GLIBC_DEFAULT_THRESHOLD = 128 * 1024
+
+
+@contextlib.contextmanager
+def keep_freed_memory(limit_bytes: int = 1 << 30) -> Iterator[None]:
+    """While training, glibc's malloc keeps freed blocks up to ``limit_bytes`` for reuse.
+
+    A training step frees and allocates activations of 1-4 MiB each (batch 2048 x 512
+    float32). By default glibc maps such a block afresh (above its mmap threshold) or
+    trims the top of the heap back to the OS, so every step page-faults its
+    activations in again: ~15% of a step on the reference machine. The mmap and trim
+    thresholds are raised for the block and set back to glibc's defaults after it,
+    and the kept memory is returned (``malloc_trim``). The arithmetic, so the weights,
+    do not change. A no-op where the C library has no ``mallopt`` (not glibc).
+    """
+    try:
+        libc = ctypes.CDLL(None)
+        mallopt, malloc_trim = libc.mallopt, libc.malloc_trim
+    except (OSError, AttributeError):  # pragma: no cover - not glibc
+        yield
+        return
+    mallopt(_M_MMAP_THRESHOLD, ctypes.c_int(min(limit_bytes, 1 << 30)))
+    mallopt(_M_TRIM_THRESHOLD, ctypes.c_int(min(limit_bytes, 1 << 30)))
+    try:
+        yield
+    finally:
+        mallopt(_M_MMAP_THRESHOLD, ctypes.c_int(_GLIBC_DEFAULT_THRESHOLD))
+        mallopt(_M_TRIM_THRESHOLD, ctypes.c_int(_GLIBC_DEFAULT_THRESHOLD))
+        malloc_trim(ctypes.c_size_t(0))
+
+
 def train_dnet(
     dataset_dir: Path,
     cfg: TrainConfig,
@@ -240,14 +287,25 @@ def train_dnet(
     Raises:
         MorpinetError: no such validation recording, or a checkpoint of another run.
     """
+    with keep_freed_memory():
+        return _train_dnet(dataset_dir, cfg, progress, init_state, checkpoint_dir, resume)
+
+
+def _train_dnet(
+    dataset_dir: Path,
+    cfg: TrainConfig,
+    progress: Callable[[int, dict[str, float]], None] | None = None,
+    init_state: dict[str, Any] | None = None,
+    checkpoint_dir: Path | None = None,
+    resume: bool = False,
+) -> TrainResult:
     import torch
     from torch.nn import functional
 
     from morpinet_data.nav.dnet import DNet
     from morpinet_data.windows import load_split
 
-    torch.set_num_threads(cfg.threads)
-    torch.use_deterministic_algorithms(True)
+    deterministic_torch(cfg.threads)
     torch.manual_seed(cfg.seed)
     data = load_split(dataset_dir, "train")
     tr_idx, va_idx = _split_indices(int(data.x.shape[0]), data.recording, cfg)
@@ -297,7 +355,9 @@ def train_dnet(
         for i in range(0, n, cfg.batch_size):
             idx = perm[i : i + cfg.batch_size]
             opt.zero_grad(set_to_none=True)
-            loss = functional.l1_loss(model(x_tr[idx]).squeeze(1), y_tr[idx])
+            # index_select: the same rows as x_tr[idx], copied ~2.5x faster (no advanced indexing)
+            xb, yb = torch.index_select(x_tr, 0, idx), torch.index_select(y_tr, 0, idx)
+            loss = functional.l1_loss(model(xb).squeeze(1), yb)
             loss.backward()  # type: ignore[no-untyped-call]
             opt.step()
             total += float(loss.detach()) * idx.numel()

@@ -52,14 +52,18 @@ def _worker_loop(config: dict[str, Any]) -> None:  # pragma: no cover - runs in 
     from torch.nn import functional
 
     from morpinet_data.nav.dnet import DNet
-    from morpinet_data.train import _split_indices, optimizer_and_scheduler, select_epoch
+    from morpinet_data.train import (
+        _split_indices,
+        deterministic_torch,
+        optimizer_and_scheduler,
+        select_epoch,
+    )
     from morpinet_data.windows import load_split
 
     cfg = TrainConfig(**{**config["cfg"], "val_recordings": tuple(config["cfg"]["val_recordings"])})
     ctx = ray.train.get_context()
     rank, world = ctx.get_world_rank(), ctx.get_world_size()
-    torch.set_num_threads(config["threads"])
-    torch.use_deterministic_algorithms(True)
+    deterministic_torch(config["threads"])
     torch.manual_seed(cfg.seed)  # the same initial weights as local training
     data = load_split(Path(config["dataset_dir"]), "train")
     tr_idx, va_idx = _split_indices(int(data.x.shape[0]), data.recording, cfg)

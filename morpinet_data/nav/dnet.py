@@ -12,7 +12,9 @@ concatenated with the flattened raw input (144) -> 305 -> fc1 512 -> dropout 0.5
 Speed (training on 2 shared cores): fc1 is applied as two products, one on the
 convolution features and one on the raw input, so backpropagation computes no
 gradient for the raw input (the layer, its ``fc1.weight`` of 512 x 305 and its
-output are the published ones). Dropout masks come from the model's own seeded
+output are the published ones); the first is accumulated onto the second in one
+``addmm`` (no separate sum of two 2048 x 512 products: the same floats, measured
+bitwise, ~10% of an epoch). Dropout masks come from the model's own seeded
 PCG64 generator (:meth:`DNet.seed_dropout`): one random bit per element for
 p = 0.5 and a float32 uniform compared with p otherwise; ``torch.bernoulli`` was
 36% of a CPU training step, these masks about 5% of it. Same seed, same masks, same
@@ -106,8 +108,10 @@ class DNet(nn.Module):
         """(B, 6, 24) windows -> (B, 1) distance, metres."""
         conv = self._drop(torch.relu(self.conv1(x)).flatten(1), 0)
         w = self.fc1.weight
-        h = functional.linear(conv, w[:, : self.conv_width]) + functional.linear(
-            x.flatten(1), w[:, self.conv_width :], self.fc1.bias
+        h = torch.addmm(
+            functional.linear(x.flatten(1), w[:, self.conv_width :], self.fc1.bias),
+            conv,
+            w[:, : self.conv_width].t(),
         )
         h = torch.relu(self.ln1(self._drop(h, 1)))
         h = torch.relu(self.ln2(self._drop(self.fc2(h), 2)))
