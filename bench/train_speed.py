@@ -1,13 +1,16 @@
 """Training and D-Net inference speed, quiet and with one other busy process on the machine.
 
 * ``epoch_s``: ``train_dnet`` for one epoch on the paper dataset: loading the
-  training split, one epoch and validation (the wall time a user waits per epoch);
+  training split, one epoch and validation (the wall time a user waits per epoch),
+  with the default ``batch_split`` (each batch's parts on parallel threads);
+  ``epoch_one_part_s``: the same with ``batch_split=1`` (one backward per batch);
 * ``epoch_loaded_s``: the same while one other process keeps a core busy;
 * ``latency_us``: D-Net batch-1 inference, p50 / p99 over 2,000 calls, quiet and
   under the same load.
 
-Threads: ``TrainConfig.threads`` (1 by default) and 1 for inference; ``--threads``
-measures another count for comparison. JSON to ``--out``.
+Threads: ``TrainConfig.threads`` intra-op threads (1 by default; ``--threads``
+measures another count), one thread per batch part (``TrainConfig.batch_split``, 2),
+and 1 for inference. JSON to ``--out``.
 
     .venv/bin/python bench/train_speed.py --dataset build/datasets/paper
 """
@@ -34,13 +37,14 @@ def _busy(cpu: int | None = None) -> subprocess.Popen[bytes]:
     return subprocess.Popen([sys.executable, "-c", "while True: pass"], preexec_fn=pin)
 
 
-def _epoch(ds: Path, threads: int, repeat: int) -> list[float]:
+def _epoch(ds: Path, threads: int, repeat: int, batch_split: int | None = None) -> list[float]:
     from morpinet_data.train import TrainConfig, train_dnet
 
+    split = {} if batch_split is None else {"batch_split": batch_split}
     out = []
     for _ in range(repeat):
         t0 = time.perf_counter()
-        train_dnet(ds, TrainConfig(epochs=1, threads=threads))
+        train_dnet(ds, TrainConfig(epochs=1, threads=threads, **split))
         out.append(time.perf_counter() - t0)
     return out
 
@@ -74,10 +78,14 @@ def measure(ds: Path, threads: int = 1, repeat: int = 3) -> dict[str, object]:
     busy one pinned to different CPUs (a diagnostic: what is left without the
     scheduler putting both on one core).
     """
+    from morpinet_data.train import TrainConfig
+
     res: dict[str, object] = {
         "threads": threads,
         "load_average_before": os.getloadavg(),
+        "batch_split": TrainConfig().batch_split,
         "epoch_s": _epoch(ds, threads, repeat),
+        "epoch_one_part_s": _epoch(ds, threads, repeat, batch_split=1),
         "latency_us": _latency(threads),
     }
     busy = _busy()

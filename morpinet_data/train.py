@@ -12,10 +12,15 @@ them. Two validation modes:
 
 Deterministic on the CPU: shuffling depends only on (seed, epoch), the dropout
 masks only on the seed (the model's own generator), torch runs with
-deterministic algorithms and ``threads`` intra-op threads, so the same seed and
-thread count give the same weights. One thread by default: on 2 cores shared
-with other work, 2 threads made an epoch 5-10x slower (their barriers wait on a
-preempted peer), 1 thread at most ~1.3x.
+deterministic algorithms and ``threads`` intra-op threads, so the same seed,
+``batch_split`` and thread count give the same weights. One intra-op thread by
+default: on 2 cores shared with other work, 2 threads made an epoch 5-10x slower
+(their barriers wait on a preempted peer), 1 thread at most ~1.3x. The cores are
+used by ``batch_split`` instead (2 by default): each batch in that many fixed
+parts, each part's gradient on its own thread, summed in part order, so the
+weights depend on the number of parts, never on the number of cores or on timing
+(a busy or 1-core machine runs the parts one after the other: the same bits).
+``batch_split: 1`` is one backward over the whole batch.
 
 With ``checkpoint_dir``, every epoch writes ``curve.csv`` (the curve so far) and
 ``checkpoint.pt`` (model, optimizer, scheduler, best state, curve and the torch RNG
@@ -32,6 +37,7 @@ import csv
 import ctypes
 import hashlib
 import io
+import itertools
 import json
 import logging
 import time
@@ -83,11 +89,16 @@ class TrainConfig:
     val_fraction: float = 0.1
     select: str = "best_val"  # or "last"
     threads: int = 1  # 1 thread: an epoch degrades gracefully on a busy 2-core machine
+    # Each batch in this many fixed parts, their gradients on parallel threads (1 part:
+    # one backward over the whole batch); part of the result, like the seed.
+    batch_split: int = 2
 
     def __post_init__(self) -> None:
         problems = []
         if self.lr <= 0 or self.batch_size < 1 or self.epochs < 1:
             problems.append("lr, batch_size and epochs must be positive")
+        if not 1 <= self.batch_split <= self.batch_size:
+            problems.append("batch_split must be within 1..batch_size")
         if self.validation not in ("paper", "by-recording"):
             problems.append(f"validation {self.validation!r}: expected paper or by-recording")
         if self.select not in ("best_val", "last"):
@@ -206,6 +217,63 @@ def _load_checkpoint(folder: Path, cfg: TrainConfig, dataset_sha: str) -> dict[s
             f"{path}: checkpoint at epoch {meta['epochs_done']}, beyond --epochs {cfg.epochs}"
         )
     return state
+
+
+class _BatchParts:
+    """One training step's gradient from fixed parts of the batch, in parallel threads.
+
+    The batch's dropout masks are drawn once (:meth:`DNet.draw_masks`, the order of an
+    undivided step); part ``k`` is rows ``[k b / s, (k + 1) b / s)`` with their masks; each
+    part's L1 sum over the batch size is differentiated on its own (``autograd.grad``,
+    no shared ``.grad`` buffers) and the gradients are summed in part order. So the
+    result depends on the number of parts, never on threads, cores or timing (a 1-core
+    machine runs the parts one after the other: the same bits).
+    """
+
+    def __init__(self, model: DNet, parts: int) -> None:
+        from concurrent.futures import ThreadPoolExecutor
+
+        from morpinet_data.engine import usable_cpus
+
+        self.model = model
+        self.parts = parts
+        self.params = [p for p in model.parameters() if p.requires_grad]
+        workers = usable_cpus(parts)
+        self.pool = ThreadPoolExecutor(max_workers=workers) if workers > 1 else None
+
+    def _part(self, job: tuple[Any, ...]) -> tuple[torch.Tensor, tuple[torch.Tensor, ...]]:
+        import torch
+        from torch.nn import functional
+
+        xb, yb, masks, rows = job
+        out = self.model(xb, masks).squeeze(1)
+        loss = functional.l1_loss(out, yb, reduction="sum") / rows
+        return loss.detach(), torch.autograd.grad(loss, self.params)
+
+    def step(self, xb: torch.Tensor, yb: torch.Tensor) -> float:
+        """Set every parameter's ``.grad`` for the batch ``(xb, yb)``; its mean L1 (m)."""
+        rows = int(xb.shape[0])
+        masks = self.model.draw_masks(rows)
+        cuts = [k * rows // self.parts for k in range(self.parts + 1)]
+        jobs = [
+            (xb[a:b], yb[a:b], [m[a:b] for m in masks], rows)
+            for a, b in itertools.pairwise(cuts)
+            if b > a
+        ]
+        done = list(self.pool.map(self._part, jobs)) if self.pool else [self._part(j) for j in jobs]
+        loss = done[0][0]
+        for more, _ in done[1:]:
+            loss = loss + more
+        for i, p in enumerate(self.params):
+            g = done[0][1][i]
+            for _, grads in done[1:]:
+                g = g + grads[i]
+            p.grad = g
+        return float(loss)
+
+    def close(self) -> None:
+        if self.pool is not None:
+            self.pool.shutdown()
 
 
 def _split_indices(
@@ -347,56 +415,67 @@ def _train_dnet(
             curve = list(ck["curve"])
             start, spent = int(ck["meta"]["epochs_done"]), float(ck["seconds"])
             log.info("resuming from %s at epoch %d", checkpoint_dir / CHECKPOINT, start + 1)
-    for epoch in range(start, cfg.epochs):
-        model.train()
-        gen = torch.Generator().manual_seed(cfg.seed * 100_003 + epoch)
-        perm = torch.randperm(n, generator=gen)
-        total = 0.0
-        for i in range(0, n, cfg.batch_size):
-            idx = perm[i : i + cfg.batch_size]
-            opt.zero_grad(set_to_none=True)
-            # index_select: the same rows as x_tr[idx], copied ~2.5x faster (no advanced indexing)
-            xb, yb = torch.index_select(x_tr, 0, idx), torch.index_select(y_tr, 0, idx)
-            loss = functional.l1_loss(model(xb).squeeze(1), yb)
-            loss.backward()  # type: ignore[no-untyped-call]
-            opt.step()
-            total += float(loss.detach()) * idx.numel()
-        train_loss = total / n
-        sched.step(train_loss)
-        model.eval()
-        with torch.no_grad():
-            err = model(x_va).squeeze(1) - y_va
-        val_l1 = float(err.abs().mean())
-        row = {
-            "epoch": epoch + 1,
-            "train_l1_m": train_loss,
-            "val_l1_m": val_l1,
-            "val_rmse_m": float(err.pow(2).mean().sqrt()),
-            "lr": float(opt.param_groups[0]["lr"]),
-        }
-        curve.append(row)
-        if val_l1 < best[0]:
-            best = (val_l1, epoch + 1, {k: v.clone() for k, v in model.state_dict().items()})
-        if checkpoint_dir is not None:
-            write_curve_csv(curve, checkpoint_dir / CURVE_CSV)
-            _save_checkpoint(
-                checkpoint_dir,
-                {
-                    "model": model.state_dict(),
-                    "optimizer": opt.state_dict(),
-                    "scheduler": sched.state_dict(),
-                    "torch_rng": torch.get_rng_state(),
-                    "dropout_rng": model.dropout_state,
-                    "best_val": best[0],
-                    "best_epoch": best[1],
-                    "best_state": best[2],
-                    "curve": curve,
-                    "seconds": spent + time.perf_counter() - t0,
-                },
-                {**ck_meta, "epochs_done": epoch + 1},
-            )
-        if progress:
-            progress(epoch + 1, row)
+    # Each batch in cfg.batch_split fixed parts, each part's gradient on its own thread
+    # (1 torch thread each), summed in part order: the same bits on any number of cores.
+    parts = _BatchParts(model, cfg.batch_split) if cfg.batch_split > 1 else None
+    try:
+        for epoch in range(start, cfg.epochs):
+            model.train()
+            gen = torch.Generator().manual_seed(cfg.seed * 100_003 + epoch)
+            perm = torch.randperm(n, generator=gen)
+            total = 0.0
+            for i in range(0, n, cfg.batch_size):
+                idx = perm[i : i + cfg.batch_size]
+                opt.zero_grad(set_to_none=True)
+                # index_select: the same rows as x_tr[idx], copied ~2.5x faster (no advanced indexing)
+                xb, yb = torch.index_select(x_tr, 0, idx), torch.index_select(y_tr, 0, idx)
+                if parts is None:
+                    loss = functional.l1_loss(model(xb).squeeze(1), yb)
+                    loss.backward()  # type: ignore[no-untyped-call]
+                    batch_l1 = float(loss.detach())
+                else:
+                    batch_l1 = parts.step(xb, yb)
+                opt.step()
+                total += batch_l1 * idx.numel()
+            train_loss = total / n
+            sched.step(train_loss)
+            model.eval()
+            with torch.no_grad():
+                err = model(x_va).squeeze(1) - y_va
+            val_l1 = float(err.abs().mean())
+            row = {
+                "epoch": epoch + 1,
+                "train_l1_m": train_loss,
+                "val_l1_m": val_l1,
+                "val_rmse_m": float(err.pow(2).mean().sqrt()),
+                "lr": float(opt.param_groups[0]["lr"]),
+            }
+            curve.append(row)
+            if val_l1 < best[0]:
+                best = (val_l1, epoch + 1, {k: v.clone() for k, v in model.state_dict().items()})
+            if checkpoint_dir is not None:
+                write_curve_csv(curve, checkpoint_dir / CURVE_CSV)
+                _save_checkpoint(
+                    checkpoint_dir,
+                    {
+                        "model": model.state_dict(),
+                        "optimizer": opt.state_dict(),
+                        "scheduler": sched.state_dict(),
+                        "torch_rng": torch.get_rng_state(),
+                        "dropout_rng": model.dropout_state,
+                        "best_val": best[0],
+                        "best_epoch": best[1],
+                        "best_state": best[2],
+                        "curve": curve,
+                        "seconds": spent + time.perf_counter() - t0,
+                    },
+                    {**ck_meta, "epochs_done": epoch + 1},
+                )
+            if progress:
+                progress(epoch + 1, row)
+    finally:
+        if parts is not None:
+            parts.close()
     chosen = select_epoch(model, best, cfg)
     with torch.no_grad():
         err = model(x_va).squeeze(1) - y_va

@@ -7,6 +7,7 @@ d, g (test) with the project's own import and windows stages.
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -204,3 +205,43 @@ def test_resume_refuses_a_checkpoint_of_other_settings(tiny, tmp_path):
     other = TrainConfig.from_pipeline(pipe.training, epochs=2, seed=1)
     with pytest.raises(MorpinetError, match="checkpoint of other training settings"):
         train_dnet(ds, other, checkpoint_dir=out, resume=True)
+
+
+def _weights_digest(result) -> str:
+    import hashlib
+
+    h = hashlib.sha256()
+    for _, v in sorted(result.model.state_dict().items()):
+        h.update(v.numpy().tobytes())
+    return h.hexdigest()
+
+
+def test_batch_parts_give_the_same_bits_on_one_core_or_two(tiny, tmp_path):
+    """batch_split 2 (the default): each batch's two parts on two threads, or one after the
+    other where the process has one core (a fresh process pinned to CPU 0): the same weights.
+    batch_split 1 is a different, equally deterministic run; both learn."""
+    if not hasattr(os, "sched_setaffinity"):
+        pytest.skip("no CPU affinity on this platform")
+    pipe, build = tiny
+    ds = build / "datasets" / "tiny"
+    cfg = TrainConfig.from_pipeline(pipe.training, epochs=2)
+    assert cfg.batch_split == 2
+    two = train_dnet(ds, cfg)
+    code = (
+        "import os, sys, hashlib; os.sched_setaffinity(0, {0}); "
+        "from pathlib import Path; from morpinet_data.train import TrainConfig, train_dnet; "
+        f"r = train_dnet(Path({str(ds)!r}), TrainConfig.from_pipeline({pipe.training!r}, epochs=2)); "
+        "h = hashlib.sha256(); "
+        "[h.update(v.numpy().tobytes()) for _, v in sorted(r.model.state_dict().items())]; "
+        "print(h.hexdigest())"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == _weights_digest(two)
+    one = train_dnet(ds, TrainConfig.from_pipeline(pipe.training, epochs=2, batch_split=1))
+    assert _weights_digest(one) != _weights_digest(two)
+    for r in (one, two):
+        assert r.curve[-1]["train_l1_m"] < r.curve[0]["train_l1_m"]
+    # The two runs see the same batches and masks: their losses agree to float rounding.
+    assert one.curve[0]["train_l1_m"] == pytest.approx(two.curve[0]["train_l1_m"], rel=1e-4)
+    with pytest.raises(ValueError, match="batch_split"):
+        TrainConfig(batch_split=0)

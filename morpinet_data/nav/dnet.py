@@ -95,27 +95,49 @@ class DNet(nn.Module):
     def dropout_state(self, state: dict[str, Any]) -> None:
         self._rng.bit_generator.state = state
 
-    def _drop(self, h: torch.Tensor, i: int) -> torch.Tensor:
-        if not self.training:
-            return h
+    def draw_masks(self, rows: int) -> list[torch.Tensor]:
+        """The dropout multipliers of a training batch of ``rows`` windows, as forward
+        draws them: conv features (rows, 161), fc1 (rows, 512), fc2 (rows, 32), in that
+        order, from the model's generator. A batch cut into parts (see
+        :func:`morpinet_data.train.train_dnet`) takes the masks of the whole batch,
+        drawn once, and passes each part its rows."""
+        widths = (self.conv_width, self.fc1.out_features, self.fc2.out_features)
         if self.dropout_rows is None:
-            return h * dropout_mask(self._rng, tuple(h.shape), self.dropout_p[i])
-        rows, rank, world = self.dropout_rows
-        mask = dropout_mask(self._rng, (rows, *h.shape[1:]), self.dropout_p[i])
-        return h * mask[rank::world]
+            return [
+                dropout_mask(self._rng, (rows, w), p)
+                for w, p in zip(widths, self.dropout_p, strict=True)
+            ]
+        total, rank, world = self.dropout_rows
+        return [
+            dropout_mask(self._rng, (total, w), p)[rank::world]
+            for w, p in zip(widths, self.dropout_p, strict=True)
+        ]
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """(B, 6, 24) windows -> (B, 1) distance, metres."""
-        conv = self._drop(torch.relu(self.conv1(x)).flatten(1), 0)
+    def forward(self, x: torch.Tensor, masks: list[torch.Tensor] | None = None) -> torch.Tensor:
+        """(B, 6, 24) windows -> (B, 1) distance, metres.
+
+        In training mode, dropout uses ``masks`` (:meth:`draw_masks` rows for ``x``),
+        else masks drawn here; in eval mode there is no dropout.
+        """
+        if self.training and masks is None:
+            masks = self.draw_masks(int(x.shape[0]))
+        if not self.training:
+            masks = None
+        conv = torch.relu(self.conv1(x)).flatten(1)
+        if masks is not None:
+            conv = conv * masks[0]
         w = self.fc1.weight
         h = torch.addmm(
             functional.linear(x.flatten(1), w[:, self.conv_width :], self.fc1.bias),
             conv,
             w[:, : self.conv_width].t(),
         )
-        h = torch.relu(self.ln1(self._drop(h, 1)))
-        h = torch.relu(self.ln2(self._drop(self.fc2(h), 2)))
-        out: torch.Tensor = self.fc3(h)
+        if masks is not None:
+            h = h * masks[1]
+        h = self.fc2(torch.relu(self.ln1(h)))
+        if masks is not None:
+            h = h * masks[2]
+        out: torch.Tensor = self.fc3(torch.relu(self.ln2(h)))
         return out
 
 
