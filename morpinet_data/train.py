@@ -222,8 +222,9 @@ def _load_checkpoint(folder: Path, cfg: TrainConfig, dataset_sha: str) -> dict[s
 class _BatchParts:
     """One training step's gradient from fixed parts of the batch, in parallel threads.
 
-    The batch's dropout masks are drawn once (:meth:`DNet.draw_masks`, the order of an
-    undivided step); part ``k`` is rows ``[k b / s, (k + 1) b / s)`` with their masks; each
+    The batch's dropout draws are made once, in the order of an undivided step
+    (:meth:`DNet.draw_noise`), and each part makes the masks of its own rows from them
+    (:meth:`DNet.masks_for`: the same values); part ``k`` is rows ``[k b / s, (k + 1) b / s)`` with their masks; each
     part's L1 sum over the batch size is differentiated on its own (``autograd.grad``,
     no shared ``.grad`` buffers) and the gradients are summed in part order. So the
     result depends on the number of parts, never on threads, cores or timing (a 1-core
@@ -245,18 +246,18 @@ class _BatchParts:
         import torch
         from torch.nn import functional
 
-        xb, yb, masks, rows = job
-        out = self.model(xb, masks).squeeze(1)
+        xb, yb, noise, rows, part = job
+        out = self.model(xb, self.model.masks_for(noise, rows, part)).squeeze(1)
         loss = functional.l1_loss(out, yb, reduction="sum") / rows
         return loss.detach(), torch.autograd.grad(loss, self.params)
 
     def step(self, xb: torch.Tensor, yb: torch.Tensor) -> float:
         """Set every parameter's ``.grad`` for the batch ``(xb, yb)``; its mean L1 (m)."""
         rows = int(xb.shape[0])
-        masks = self.model.draw_masks(rows)
+        noise = self.model.draw_noise(rows)  # in order, here; each part makes its masks
         cuts = [k * rows // self.parts for k in range(self.parts + 1)]
         jobs = [
-            (xb[a:b], yb[a:b], [m[a:b] for m in masks], rows)
+            (xb[a:b], yb[a:b], noise, rows, (a, b))
             for a, b in itertools.pairwise(cuts)
             if b > a
         ]
@@ -477,17 +478,17 @@ def _train_dnet(
         if parts is not None:
             parts.close()
     chosen = select_epoch(model, best, cfg)
-    with torch.no_grad():
-        err = model(x_va).squeeze(1) - y_va
+    if 1 <= chosen <= len(curve):  # the selected weights' validation, as measured at that epoch
+        val_l1, val_rmse = curve[chosen - 1]["val_l1_m"], curve[chosen - 1]["val_rmse_m"]
+    else:  # no epoch improved on the initial weights (selected): validate those
+        with torch.no_grad():
+            err = model(x_va).squeeze(1) - y_va
+        val_l1, val_rmse = float(err.abs().mean()), float(err.pow(2).mean().sqrt())
     return TrainResult(
         model=model,
         curve=curve,
         best_epoch=chosen,
-        val_metrics={
-            "val_l1_m": float(err.abs().mean()),
-            "val_rmse_m": float(err.pow(2).mean().sqrt()),
-            "epoch": chosen,
-        },
+        val_metrics={"val_l1_m": val_l1, "val_rmse_m": val_rmse, "epoch": chosen},
         seconds=spent + time.perf_counter() - t0,
         windows={"train": int(tr_idx.size), "val": int(va_idx.size)},
         resumed_from=start,

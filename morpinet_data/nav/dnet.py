@@ -35,7 +35,36 @@ from torch.nn import functional
 
 from morpinet_data.errors import InputFormatError, error_detail, reads_file
 
-__all__ = ["DNet", "dropout_mask", "load_state_dict_file"]
+__all__ = ["DNet", "dropout_mask", "dropout_noise", "load_state_dict_file", "mask_from_noise"]
+
+
+def dropout_noise(rng: np.random.Generator, shape: tuple[int, ...], p: float) -> npt.NDArray[Any]:
+    """The draws behind :func:`dropout_mask`: ``p = 0.5``: one random bit per element
+    (packed, 8 per byte drawn); any other ``p``: one float32 uniform per element."""
+    n = int(np.prod(shape))
+    if p == 0.5:
+        return np.frombuffer(rng.bytes((n + 7) // 8), dtype=np.uint8)
+    return rng.random(n, dtype=np.float32)
+
+
+def mask_from_noise(
+    noise: npt.NDArray[Any], shape: tuple[int, ...], p: float, rows: tuple[int, int] | None = None
+) -> torch.Tensor:
+    """:func:`dropout_mask`'s multiplier from its draws (:func:`dropout_noise`); ``rows``
+    ``(a, b)``: only rows ``a:b`` of ``shape[0]`` (the same values as slicing the whole)."""
+    width = int(np.prod(shape[1:]))
+    a, b = rows if rows is not None else (0, shape[0])
+    lo, hi = a * width, b * width
+    keep: npt.NDArray[np.generic]
+    if p == 0.5:
+        first = lo // 8
+        bits = np.unpackbits(noise[first : (hi + 7) // 8])
+        keep = bits[lo - 8 * first : hi - 8 * first]
+    else:
+        keep = noise[lo:hi] >= np.float32(p)
+    mult = keep.astype(np.float32)
+    mult *= np.float32(1.0 / (1.0 - p))
+    return torch.from_numpy(mult.reshape((b - a, *shape[1:])))
 
 
 def dropout_mask(rng: np.random.Generator, shape: tuple[int, ...], p: float) -> torch.Tensor:
@@ -44,15 +73,7 @@ def dropout_mask(rng: np.random.Generator, shape: tuple[int, ...], p: float) -> 
     ``p = 0.5`` uses one random bit per element (8 per byte drawn), any other
     ``p`` one float32 uniform per element; both from ``rng`` only.
     """
-    n = int(np.prod(shape))
-    keep: npt.NDArray[np.generic]
-    if p == 0.5:
-        keep = np.unpackbits(np.frombuffer(rng.bytes((n + 7) // 8), dtype=np.uint8), count=n)
-    else:
-        keep = rng.random(n, dtype=np.float32) >= np.float32(p)
-    mult = keep.astype(np.float32)
-    mult *= np.float32(1.0 / (1.0 - p))
-    return torch.from_numpy(mult.reshape(shape))
+    return mask_from_noise(dropout_noise(rng, shape, p), shape, p)
 
 
 class DNet(nn.Module):
@@ -95,22 +116,40 @@ class DNet(nn.Module):
     def dropout_state(self, state: dict[str, Any]) -> None:
         self._rng.bit_generator.state = state
 
+    def _widths(self) -> tuple[int, int, int]:
+        return (self.conv_width, self.fc1.out_features, self.fc2.out_features)
+
     def draw_masks(self, rows: int) -> list[torch.Tensor]:
         """The dropout multipliers of a training batch of ``rows`` windows, as forward
         draws them: conv features (rows, 161), fc1 (rows, 512), fc2 (rows, 32), in that
-        order, from the model's generator. A batch cut into parts (see
-        :func:`morpinet_data.train.train_dnet`) takes the masks of the whole batch,
-        drawn once, and passes each part its rows."""
-        widths = (self.conv_width, self.fc1.out_features, self.fc2.out_features)
+        order, from the model's generator."""
         if self.dropout_rows is None:
             return [
                 dropout_mask(self._rng, (rows, w), p)
-                for w, p in zip(widths, self.dropout_p, strict=True)
+                for w, p in zip(self._widths(), self.dropout_p, strict=True)
             ]
         total, rank, world = self.dropout_rows
         return [
             dropout_mask(self._rng, (total, w), p)[rank::world]
-            for w, p in zip(widths, self.dropout_p, strict=True)
+            for w, p in zip(self._widths(), self.dropout_p, strict=True)
+        ]
+
+    def draw_noise(self, rows: int) -> list[npt.NDArray[Any]]:
+        """The draws of :meth:`draw_masks` (the same generator steps), for
+        :meth:`masks_for`: a batch cut into parts draws once and each part makes the
+        masks of its own rows (see :func:`morpinet_data.train.train_dnet`)."""
+        return [
+            dropout_noise(self._rng, (rows, w), p)
+            for w, p in zip(self._widths(), self.dropout_p, strict=True)
+        ]
+
+    def masks_for(
+        self, noise: list[npt.NDArray[Any]], rows: int, part: tuple[int, int]
+    ) -> list[torch.Tensor]:
+        """Rows ``part`` (a, b) of the masks :meth:`draw_masks` gives for ``noise``."""
+        return [
+            mask_from_noise(z, (rows, w), p, part)
+            for z, w, p in zip(noise, self._widths(), self.dropout_p, strict=True)
         ]
 
     def forward(self, x: torch.Tensor, masks: list[torch.Tensor] | None = None) -> torch.Tensor:
