@@ -6,6 +6,7 @@ test names); real-data tests use the published weights and synced arrays.
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -82,6 +83,31 @@ def test_dropout_masks_are_seeded_and_inverted(p):
     assert not torch.equal(y1, model(x))  # the stream moves on
     model.eval()
     assert torch.equal(model(x), model(x))
+
+
+@pytest.mark.parametrize("rows", [2048, 1692, 7, 1])
+def test_batch_parts_make_the_masks_of_the_whole_batch(rows):
+    """draw_noise + masks_for per part (rows a:b, any cut) = draw_masks of the whole batch,
+    bit for bit, and the generator ends in the same state."""
+    whole, parted = DNet(), DNet()
+    parted.load_state_dict(whole.state_dict())
+    whole.seed_dropout(11)
+    parted.seed_dropout(11)
+    masks = whole.draw_masks(rows)
+    noise = parted.draw_noise(rows)
+    cuts = sorted({0, rows // 3, rows // 2, rows})
+    for a, b in itertools.pairwise(cuts):
+        for m, part in zip(masks, parted.masks_for(noise, rows, (a, b)), strict=True):
+            assert torch.equal(m[a:b], part)
+    assert [m.shape for m in masks] == [(rows, 161), (rows, 512), (rows, 32)]
+    assert whole.dropout_state == parted.dropout_state
+    # forward with the whole batch's masks given = forward drawing them itself
+    x = torch.randn(rows, 6, 24)
+    whole.train()
+    parted.train()
+    whole.seed_dropout(5)
+    parted.seed_dropout(5)
+    assert torch.equal(whole(x), parted(x, parted.draw_masks(rows)))
 
 
 def test_levelling_quaternion_matches_a_known_pitch_rad():
