@@ -339,6 +339,7 @@ def keep_freed_memory(limit_bytes: int = 1 << 30) -> Iterator[None]:
         malloc_trim(ctypes.c_size_t(0))
 
 
+@keep_freed_memory()
 def train_dnet(
     dataset_dir: Path,
     cfg: TrainConfig,
@@ -356,18 +357,6 @@ def train_dnet(
     Raises:
         MorpinetError: no such validation recording, or a checkpoint of another run.
     """
-    with keep_freed_memory():
-        return _train_dnet(dataset_dir, cfg, progress, init_state, checkpoint_dir, resume)
-
-
-def _train_dnet(
-    dataset_dir: Path,
-    cfg: TrainConfig,
-    progress: Callable[[int, dict[str, float]], None] | None = None,
-    init_state: dict[str, Any] | None = None,
-    checkpoint_dir: Path | None = None,
-    resume: bool = False,
-) -> TrainResult:
     import torch
     from torch.nn import functional
 
