@@ -222,13 +222,14 @@ def _load_checkpoint(folder: Path, cfg: TrainConfig, dataset_sha: str) -> dict[s
 class _BatchParts:
     """One training step's gradient from fixed parts of the batch, in parallel threads.
 
-    The batch's dropout draws are made once, in the order of an undivided step
-    (:meth:`DNet.draw_noise`), and each part makes the masks of its own rows from them
-    (:meth:`DNet.masks_for`: the same values); part ``k`` is rows ``[k b / s, (k + 1) b / s)`` with their masks; each
-    part's L1 sum over the batch size is differentiated on its own (``autograd.grad``,
-    no shared ``.grad`` buffers) and the gradients are summed in part order. So the
-    result depends on the number of parts, never on threads, cores or timing (a 1-core
-    machine runs the parts one after the other: the same bits).
+    Part ``k`` of ``s`` is rows ``[k b // s, (k + 1) b // s)`` of a batch of ``b``. The
+    batch's dropout draws are made once, in the order of an undivided step
+    (:meth:`DNet.draw_noise`), and each part makes its own rows' masks from them
+    (:meth:`DNet.masks_for`: the same values). Each part's L1 sum over ``b`` is
+    differentiated on its own (``autograd.grad``, no shared ``.grad`` buffers) and the
+    gradients are summed in part order. So the result depends on the number of parts,
+    never on threads, cores or timing (a 1-core machine runs the parts one after the
+    other: the same bits).
     """
 
     def __init__(self, model: DNet, parts: int) -> None:
@@ -329,8 +330,9 @@ def keep_freed_memory(limit_bytes: int = 1 << 30) -> Iterator[None]:
     except (OSError, AttributeError):  # pragma: no cover - not glibc
         yield
         return
-    mallopt(_M_MMAP_THRESHOLD, ctypes.c_int(min(limit_bytes, 1 << 30)))
-    mallopt(_M_TRIM_THRESHOLD, ctypes.c_int(min(limit_bytes, 1 << 30)))
+    limit = ctypes.c_int(min(limit_bytes, (1 << 31) - 1))  # mallopt takes an int
+    mallopt(_M_MMAP_THRESHOLD, limit)
+    mallopt(_M_TRIM_THRESHOLD, limit)
     try:
         yield
     finally:
