@@ -327,12 +327,16 @@ def keep_freed_memory(limit_bytes: int = 1 << 30) -> Iterator[None]:
     try:
         libc = ctypes.CDLL(None)
         mallopt, malloc_trim = libc.mallopt, libc.malloc_trim
-    except (OSError, AttributeError):  # pragma: no cover - not glibc
+    except (OSError, AttributeError, TypeError):  # pragma: no cover - not glibc (TypeError: Windows)
         yield
         return
-    limit = ctypes.c_int(min(limit_bytes, (1 << 31) - 1))  # mallopt takes an int
-    mallopt(_M_MMAP_THRESHOLD, limit)
-    mallopt(_M_TRIM_THRESHOLD, limit)
+    # Blocks up to 32 MiB from the heap (glibc's largest mmap threshold on 64-bit systems;
+    # a step's activations are 4 MiB at most); the heap top kept up to limit_bytes.
+    trim = ctypes.c_int(min(limit_bytes, (1 << 31) - 1))  # mallopt takes an int
+    if not (mallopt(_M_MMAP_THRESHOLD, ctypes.c_int(min(limit_bytes, 32 << 20))) and mallopt(
+        _M_TRIM_THRESHOLD, trim
+    )):
+        log.debug("mallopt refused the thresholds: freed memory is not kept")
     try:
         yield
     finally:
