@@ -171,6 +171,7 @@ def ingest(
     from morpinet_data.engine import usable_cpus
 
     total = len(specs) + 2
+
     def read_export(path: Path, imu_id: str | None) -> EncodedExport:
         return encode_export(read_dot_csv(path, imu_id=imu_id))
 

@@ -258,9 +258,7 @@ class _BatchParts:
         noise = self.model.draw_noise(rows)  # in order, here; each part makes its masks
         cuts = [k * rows // self.parts for k in range(self.parts + 1)]
         jobs = [
-            (xb[a:b], yb[a:b], noise, rows, (a, b))
-            for a, b in itertools.pairwise(cuts)
-            if b > a
+            (xb[a:b], yb[a:b], noise, rows, (a, b)) for a, b in itertools.pairwise(cuts) if b > a
         ]
         done = list(self.pool.map(self._part, jobs)) if self.pool else [self._part(j) for j in jobs]
         loss = done[0][0]
@@ -327,15 +325,20 @@ def keep_freed_memory(limit_bytes: int = 1 << 30) -> Iterator[None]:
     try:
         libc = ctypes.CDLL(None)
         mallopt, malloc_trim = libc.mallopt, libc.malloc_trim
-    except (OSError, AttributeError, TypeError):  # pragma: no cover - not glibc (TypeError: Windows)
+    except (
+        OSError,
+        AttributeError,
+        TypeError,
+    ):  # pragma: no cover - not glibc (TypeError: Windows)
         yield
         return
     # Blocks up to 32 MiB from the heap (glibc's largest mmap threshold on 64-bit systems;
     # a step's activations are 4 MiB at most); the heap top kept up to limit_bytes.
     trim = ctypes.c_int(min(limit_bytes, (1 << 31) - 1))  # mallopt takes an int
-    if not (mallopt(_M_MMAP_THRESHOLD, ctypes.c_int(min(limit_bytes, 32 << 20))) and mallopt(
-        _M_TRIM_THRESHOLD, trim
-    )):
+    if not (
+        mallopt(_M_MMAP_THRESHOLD, ctypes.c_int(min(limit_bytes, 32 << 20)))
+        and mallopt(_M_TRIM_THRESHOLD, trim)
+    ):
         log.debug("mallopt refused the thresholds: freed memory is not kept")
     try:
         yield

@@ -278,15 +278,12 @@ def _check_utf8(raw: bytes, path: Path) -> None:
 
 
 def _check_finite(
-    df: pl.DataFrame,
-    headers: list[str],
-    body: bytes,
-    starts: npt.NDArray[np.int64],
-    ends: npt.NDArray[np.int64],
-    first_line_no: int,
-    path: Path,
+    df: pl.DataFrame, headers: list[str], body: bytes, first_line_no: int, path: Path
 ) -> None:
-    """Raise ``FILE:LINE`` at the first row with NaN or infinity (``nan``, ``inf`` in the text)."""
+    """Raise ``FILE:LINE`` at the first row with NaN or infinity (``nan``, ``inf`` in the text).
+
+    ``body``: the text of the rows of ``df``, one line each.
+    """
     floats = [h for h in headers if df.schema[h] == pl.Float64]
     if not floats:
         return
@@ -294,6 +291,7 @@ def _check_finite(
     if not bad.any():
         return
     i = int(np.flatnonzero(bad.to_numpy())[0])
+    starts, ends = _line_bounds(body)
     values = _fields(body[int(starts[i]) : int(ends[i])].decode("utf-8", "replace"))
     problems = [
         f"{h}={values[headers.index(h)]!r}"
@@ -346,6 +344,85 @@ def _line_bounds(body: bytes) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int
     if starts[-1] == len(body):  # body ended with a newline: no final partial line
         starts, ends = starts[:-1], ends[:-1]
     return starts, ends
+
+
+def _ends_with_comma(line: bytes) -> bool:
+    """A DOT line's trailing separator: ``,`` or ``, `` (the export pads every line)."""
+    return line.endswith(b",") or line.endswith(b", ")
+
+
+def _row_schema(headers: list[str], trail: bool) -> dict[str, pl.DataType]:
+    """Column types of the data rows (``_trail``: the empty field after a trailing comma)."""
+    schema: dict[str, pl.DataType] = {}
+    for h in [*headers, "_trail"] if trail else headers:
+        if h in _INT_COLUMNS:
+            schema[h] = pl.Int64()
+        elif h in ("Label", "_trail"):
+            schema[h] = pl.Utf8()
+        else:
+            schema[h] = pl.Float64()
+    return schema
+
+
+def _parse_regular(body: bytes, headers: list[str]) -> tuple[pl.DataFrame, bytes, int, bool] | None:
+    """The rows of a regular export without the line-by-line checks, else ``None``.
+
+    Regular: every field numeric (no ``Label``), the first and last lines alike in
+    their trailing separator, and a strict parse (every line's fields, every value a
+    number) gives one row per line and nothing after the trailing separators. Then
+    each line has the header's field count, as :func:`read_dot_csv`'s checks would
+    find; the final line alone is examined (a cut-off one is dropped as they drop
+    it). Anything else returns ``None``: the checks then run and name the line.
+
+    Returns:
+        (rows with ``headers`` columns, the body they came from, lines, whether the
+        final line was dropped as cut off).
+    """
+    text = body.rstrip(b"\n")  # trailing blank lines are harmless
+    if not text or "Label" in headers:
+        return None
+    first_nl, last_nl = text.find(b"\n"), text.rfind(b"\n")
+    first, last = text[: first_nl if first_nl >= 0 else len(text)], text[last_nl + 1 :]
+    trail = _ends_with_comma(first)
+    if _ends_with_comma(last) != trail:
+        return None
+    n_lines = text.count(b"\n") + 1
+    last_fields = last.count(b",") + 1 - int(trail)
+    truncated = last_fields < len(headers)
+    if last_fields > len(headers) or (truncated and n_lines == 1):
+        return None
+    if truncated:
+        text, n_lines = text[:last_nl], n_lines - 1
+    schema = _row_schema(headers, trail)
+    try:
+        df = pl.read_csv(
+            io.BytesIO(text),
+            has_header=False,
+            new_columns=list(schema),
+            schema=schema,
+            truncate_ragged_lines=False,
+            quote_char=None,
+        )
+    except pl.exceptions.PolarsError:
+        return None
+    if df.height != n_lines:  # e.g. a blank line inside
+        return None
+    numeric = [pl.col(c).is_null() for c in df.columns if c != "_trail"]
+    if df.select(pl.any_horizontal(numeric).any()).item():  # a line with fewer fields
+        return None
+    if trail:  # a line with one more field and no trailing separator lands here
+        extra = df["_trail"].str.strip_chars().fill_null("").str.len_bytes().max()
+        if extra:
+            return None
+        df = df.drop("_trail")
+    return df, text, n_lines, truncated
+
+
+def _note_truncated_final(report: DotIngestReport, path: Path, line_no: int) -> None:
+    report.dropped_truncated_final = 1
+    msg = f"line {line_no}: truncated final line dropped"
+    report.warnings.append(msg)
+    log.warning("%s: %s", path, msg)
 
 
 def read_dot_csv(path: Path, imu_id: str | None = None) -> DotExport:
@@ -407,112 +484,115 @@ def read_dot_csv(path: Path, imu_id: str | None = None) -> DotExport:
     first_line_no = header_idx + 2  # 1-based file line of body line 0
 
     report = DotIngestReport()
-    starts, ends = _line_bounds(body)
-    lengths = ends - starts
-    arr = np.frombuffer(body, dtype=np.uint8)
-    # Commas per line in one pass: the sum from a line's start to the next line's start
-    # (its newline is no comma; the starts strictly increase and lie inside the body).
-    comma = (arr == 44).view(np.uint8)
-    n_commas = (
-        np.add.reduceat(comma, starts, dtype=np.int64) if starts.size else np.zeros(0, np.int64)
-    )
-    # Content length without trailing ", " padding decides the field count.
-    blank = lengths == 0
-    # Trailing blank lines at the end are harmless; strip them.
-    nonblank = np.flatnonzero(~blank)
-    if nonblank.size == 0:
-        raise InputFormatError(path, first_line_no, "no data rows after the header")
-    last = int(nonblank[-1])
-    starts, ends, n_commas, blank = (
-        starts[: last + 1],
-        ends[: last + 1],
-        n_commas[: last + 1],
-        blank[: last + 1],
-    )
-
-    n_fields = len(headers)
-    ends_with_comma = np.zeros(len(starts), dtype=bool)
-    nz = ends > starts
-    tail = arr[np.maximum(ends - 1, 0)]
-    tail2 = arr[np.maximum(ends - 2, 0)]
-    ends_with_comma[nz] = (tail[nz] == 44) | ((tail[nz] == 32) & (tail2[nz] == 44))
-    fields_per_line = n_commas + 1 - ends_with_comma.astype(np.int64)
-    bad = blank | (fields_per_line != n_fields)
-    truncated_final = False
-    lost_tail = len(ends_with_comma) > 1 and ends_with_comma[:-1].all() and not ends_with_comma[-1]
-    if (bad[-1] or lost_tail) and fields_per_line[-1] <= n_fields:
-        # A cut-off final line: fewer fields, or missing the trailing separator
-        # every other line has. Dropped with a warning, counted.
-        truncated_final = True
-        bad[-1] = False
-    bad_idx = np.flatnonzero(bad)
-    if bad_idx.size:
-        i = int(bad_idx[0])
-        got = 0 if blank[i] else int(fields_per_line[i])
-        raise InputFormatError(
-            path,
-            first_line_no + i,
-            f"expected {n_fields} fields ({', '.join(headers)}), found {got}",
-        )
-    n_lines = len(starts)
-    if truncated_final:
-        report.dropped_truncated_final = 1
-        msg = f"line {first_line_no + n_lines - 1}: truncated final line dropped"
-        report.warnings.append(msg)
-        log.warning("%s: %s", path, msg)
-        n_lines -= 1
-        if n_lines == 0:
-            raise InputFormatError(path, first_line_no, "no complete data rows after the header")
-        body = body[: int(ends[n_lines - 1])]
+    regular = _parse_regular(body, headers)
+    if regular is not None:  # the common case: no line-by-line scan of the text
+        df, body, n_lines, truncated_final = regular
+        if truncated_final:
+            _note_truncated_final(report, path, first_line_no + n_lines)
+        report.rows_read = n_lines + report.dropped_truncated_final
     else:
-        body = body[: int(ends[-1])]
-    report.rows_read = n_lines + report.dropped_truncated_final
+        starts, ends = _line_bounds(body)
+        lengths = ends - starts
+        arr = np.frombuffer(body, dtype=np.uint8)
+        # Commas per line in one pass: the sum from a line's start to the next line's start
+        # (its newline is no comma; the starts strictly increase and lie inside the body).
+        comma = (arr == 44).view(np.uint8)
+        n_commas = (
+            np.add.reduceat(comma, starts, dtype=np.int64) if starts.size else np.zeros(0, np.int64)
+        )
+        # Content length without trailing ", " padding decides the field count.
+        blank = lengths == 0
+        # Trailing blank lines at the end are harmless; strip them.
+        nonblank = np.flatnonzero(~blank)
+        if nonblank.size == 0:
+            raise InputFormatError(path, first_line_no, "no data rows after the header")
+        last = int(nonblank[-1])
+        starts, ends, n_commas, blank = (
+            starts[: last + 1],
+            ends[: last + 1],
+            n_commas[: last + 1],
+            blank[: last + 1],
+        )
 
-    names = [*headers, "_trail"] if ends_with_comma[:n_lines].any() else list(headers)
-    schema: dict[str, pl.DataType] = {}
-    for h in names:
-        if h in _INT_COLUMNS:
-            schema[h] = pl.Int64()
-        elif h in ("Label", "_trail"):
-            schema[h] = pl.Utf8()
+        n_fields = len(headers)
+        ends_with_comma = np.zeros(len(starts), dtype=bool)
+        nz = ends > starts
+        tail = arr[np.maximum(ends - 1, 0)]
+        tail2 = arr[np.maximum(ends - 2, 0)]
+        ends_with_comma[nz] = (tail[nz] == 44) | ((tail[nz] == 32) & (tail2[nz] == 44))
+        fields_per_line = n_commas + 1 - ends_with_comma.astype(np.int64)
+        bad = blank | (fields_per_line != n_fields)
+        truncated_final = False
+        lost_tail = (
+            len(ends_with_comma) > 1 and ends_with_comma[:-1].all() and not ends_with_comma[-1]
+        )
+        if (bad[-1] or lost_tail) and fields_per_line[-1] <= n_fields:
+            # A cut-off final line: fewer fields, or missing the trailing separator
+            # every other line has. Dropped with a warning, counted.
+            truncated_final = True
+            bad[-1] = False
+        bad_idx = np.flatnonzero(bad)
+        if bad_idx.size:
+            i = int(bad_idx[0])
+            got = 0 if blank[i] else int(fields_per_line[i])
+            raise InputFormatError(
+                path,
+                first_line_no + i,
+                f"expected {n_fields} fields ({', '.join(headers)}), found {got}",
+            )
+        n_lines = len(starts)
+        if truncated_final:
+            _note_truncated_final(report, path, first_line_no + n_lines - 1)
+            n_lines -= 1
+            if n_lines == 0:
+                raise InputFormatError(
+                    path, first_line_no, "no complete data rows after the header"
+                )
+            body = body[: int(ends[n_lines - 1])]
         else:
-            schema[h] = pl.Float64()
-    try:
-        df = pl.read_csv(
-            io.BytesIO(body),
-            has_header=False,
-            new_columns=names,
-            schema=schema,
-            ignore_errors=True,
-            truncate_ragged_lines=True,
-            quote_char=None,
-        )
-    except pl.exceptions.PolarsError as exc:
-        raise InputFormatError(path, None, f"cannot parse rows ({exc})") from None
-    if "_trail" in df.columns:
-        df = df.drop("_trail")
-    if "Label" in df.columns:
-        df = df.with_columns(pl.col("Label").str.strip_chars())
-    numeric = [h for h in headers if h != "Label"]
-    nulls = df.select(pl.any_horizontal([pl.col(h).is_null() for h in numeric])).to_series()
-    if nulls.any():
-        i = int(np.flatnonzero(nulls.to_numpy())[0])
-        line_text = body[int(starts[i]) : int(ends[i])].decode("utf-8", "replace")
-        values = _fields(line_text)
-        problems = [
-            f"{h}={values[k]!r}"
-            for k, h in enumerate(headers)
-            if h in numeric and df[h][i] is None and k < len(values)
-        ]
-        kind = (
-            "integer" if any(h in _INT_COLUMNS for h in headers if df[h][i] is None) else "number"
-        )
-        raise InputFormatError(
-            path,
-            first_line_no + i,
-            f"non-numeric field(s) {', '.join(problems)} (expected a {kind})",
-        )
-    _check_finite(df, headers, body, starts, ends, first_line_no, path)
+            body = body[: int(ends[-1])]
+        report.rows_read = n_lines + report.dropped_truncated_final
+
+        schema = _row_schema(headers, bool(ends_with_comma[:n_lines].any()))
+        names = list(schema)
+        try:
+            df = pl.read_csv(
+                io.BytesIO(body),
+                has_header=False,
+                new_columns=names,
+                schema=schema,
+                ignore_errors=True,
+                truncate_ragged_lines=True,
+                quote_char=None,
+            )
+        except pl.exceptions.PolarsError as exc:
+            raise InputFormatError(path, None, f"cannot parse rows ({exc})") from None
+        if "_trail" in df.columns:
+            df = df.drop("_trail")
+        if "Label" in df.columns:
+            df = df.with_columns(pl.col("Label").str.strip_chars())
+        numeric = [h for h in headers if h != "Label"]
+        nulls = df.select(pl.any_horizontal([pl.col(h).is_null() for h in numeric])).to_series()
+        if nulls.any():
+            i = int(np.flatnonzero(nulls.to_numpy())[0])
+            line_text = body[int(starts[i]) : int(ends[i])].decode("utf-8", "replace")
+            values = _fields(line_text)
+            problems = [
+                f"{h}={values[k]!r}"
+                for k, h in enumerate(headers)
+                if h in numeric and df[h][i] is None and k < len(values)
+            ]
+            kind = (
+                "integer"
+                if any(h in _INT_COLUMNS for h in headers if df[h][i] is None)
+                else "number"
+            )
+            raise InputFormatError(
+                path,
+                first_line_no + i,
+                f"non-numeric field(s) {', '.join(problems)} (expected a {kind})",
+            )
+    _check_finite(df, headers, body, first_line_no, path)
     stf = df["SampleTimeFine"].to_numpy()
     if (stf < 0).any() or (stf >= 1 << 32).any():
         i = int(np.flatnonzero((stf < 0) | (stf >= 1 << 32))[0])

@@ -287,3 +287,65 @@ def test_fuzzed_bytes_give_a_domain_error_or_a_parse(tmp_path, dot_rows, data):
         return
     assert e.report.rows_kept <= 30
     assert e.data["device_time_ns"].is_sorted()
+
+
+def _outcome(path: Path):
+    """What read_dot_csv gives: (rows, report) or the error's one-line text."""
+    try:
+        e = read_dot_csv(path)
+    except MorpinetError as exc:
+        return ("error", str(exc))
+    return ("ok", e.data, e.report.to_json(), e.headers)
+
+
+def _same_outcome(a, b) -> bool:
+    if a[0] != b[0]:
+        return False
+    if a[0] == "error":
+        return a[1] == b[1]
+    return a[1].equals(b[1]) and a[2] == b[2] and a[3] == b[3]
+
+
+def test_regular_fast_path_equals_the_line_checks_on_mutated_exports(
+    tmp_path, dot_rows, monkeypatch
+):
+    """The strict parse of a regular export (no line-by-line scan) gives exactly what the
+    line-by-line checks give: the same rows and report, or the same error, on 400
+    byte-level mutations of an export of 600 real rows (bytes cut, doubled, replaced by
+    a comma, newline, space, letter or digit; lines cut off, dropped or joined)."""
+    import morpinet_data.ingest.dot_csv as dot
+
+    for trailing in (True, False):
+        base = tmp_path / f"base_{trailing}.csv"
+        write_dot_csv(base, dot_rows, trailing_comma=trailing)
+        raw = base.read_bytes()
+        body_at = raw.index(b"\n", raw.index(b"PacketCounter")) + 1
+        rng = np.random.default_rng(20261215 + trailing)
+        cases = [raw, raw + b"\n\n", raw.rstrip(b"\n"), raw[: len(raw) - 7], raw[: body_at + 40]]
+        for _ in range(200):
+            b = bytearray(raw)
+            for _ in range(int(rng.integers(1, 4))):
+                at = int(rng.integers(body_at, len(b)))
+                op = int(rng.integers(0, 5))
+                if op == 0:
+                    del b[at : at + int(rng.integers(1, 40))]
+                elif op == 1:
+                    b[at:at] = b[at : at + int(rng.integers(1, 40))]
+                else:
+                    b[at : at + 1] = [b",", b"\n", b" ", b"x", b"7", b", ,"][
+                        int(rng.integers(0, 6))
+                    ]
+            cases.append(bytes(b))
+        fast_taken = 0
+        for k, data in enumerate(cases):
+            f = tmp_path / f"m_{trailing}_{k}.csv"
+            f.write_bytes(data)
+            fast = _outcome(f)
+            with monkeypatch.context() as m:
+                m.setattr(dot, "_parse_regular", lambda body, headers: None)
+                checked = _outcome(f)
+            assert _same_outcome(fast, checked), (k, fast[:2], checked[:2])
+            body = data[data.index(b"\n", data.index(b"PacketCounter")) + 1 :]
+            fast_taken += dot._parse_regular(body, list(dot_rows.columns)) is not None
+        # both paths ran: the strict parse on the regular cases, the checks on the others
+        assert 5 < fast_taken < len(cases) - 5
