@@ -281,24 +281,31 @@ HEIGHT_RANGE_M = (-1000.0, 10000.0)  # ellipsoidal / MSL height of a ground robo
 
 def _check_ranges(path: Path, gga: pl.DataFrame) -> None:
     """Latitude/longitude fields (degrees, minutes < 60, hemisphere) and the height."""
-    lat_min = gga["_lat"].str.strip_chars().str.slice(2).cast(pl.Float64, strict=False)
-    lon_min = gga["_lon"].str.strip_chars().str.slice(3).cast(pl.Float64, strict=False)
+    lat_min = pl.col("_lat").str.strip_chars().str.slice(2).cast(pl.Float64, strict=False)
+    lon_min = pl.col("_lon").str.strip_chars().str.slice(3).cast(pl.Float64, strict=False)
+    alt = pl.col("alt_msl_m")
     checks = [
-        ("latitude", gga["latitude_deg"].abs() <= 90.0, "within -90..90 degrees"),
+        ("latitude", pl.col("latitude_deg").abs() <= 90.0, "within -90..90 degrees"),
         ("latitude minutes", (lat_min >= 0) & (lat_min < 60), "ddmm.mmmm with minutes < 60"),
-        ("latitude hemisphere", gga["_ns"].str.strip_chars().is_in(["N", "S"]), "N or S"),
-        ("longitude", gga["longitude_deg"].abs() <= 180.0, "within -180..180 degrees"),
+        ("latitude hemisphere", pl.col("_ns").str.strip_chars().is_in(["N", "S"]), "N or S"),
+        ("longitude", pl.col("longitude_deg").abs() <= 180.0, "within -180..180 degrees"),
         ("longitude minutes", (lon_min >= 0) & (lon_min < 60), "dddmm.mmmm with minutes < 60"),
-        ("longitude hemisphere", gga["_ew"].str.strip_chars().is_in(["E", "W"]), "E or W"),
+        ("longitude hemisphere", pl.col("_ew").str.strip_chars().is_in(["E", "W"]), "E or W"),
         (
             "altitude",
-            gga["alt_msl_m"].is_between(*HEIGHT_RANGE_M) & gga["alt_msl_m"].is_finite(),
+            alt.is_between(*HEIGHT_RANGE_M) & alt.is_finite(),
             f"within {HEIGHT_RANGE_M[0]:.0f}..{HEIGHT_RANGE_M[1]:.0f} m",
         ),
     ]
+    # Every check in one polars query, then the rows of the failing ones.
+    oks = gga.select(
+        [ok.fill_null(False).alias(str(k)) for k, (_, ok, _) in enumerate(checks)]
+    ).to_numpy()
+    if oks.all():
+        return
     first: tuple[int, str] | None = None
-    for what, ok, expected in checks:
-        bad = np.flatnonzero(~ok.fill_null(False).to_numpy())
+    for k, (what, _, expected) in enumerate(checks):
+        bad = np.flatnonzero(~oks[:, k])
         if bad.size and (first is None or int(gga["line"][int(bad[0])]) < first[0]):
             i = int(bad[0])
             field = {"latitude": "_lat", "longitude": "_lon", "altitude": "alt_msl_m"}
