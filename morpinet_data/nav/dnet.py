@@ -122,17 +122,11 @@ class DNet(nn.Module):
     def draw_masks(self, rows: int) -> list[torch.Tensor]:
         """The dropout multipliers of a training batch of ``rows`` windows, as forward
         draws them: conv features (rows, 161), fc1 (rows, 512), fc2 (rows, 32), in that
-        order, from the model's generator."""
+        order, from the model's generator (:meth:`draw_noise`, then :meth:`masks_for`)."""
         if self.dropout_rows is None:
-            return [
-                dropout_mask(self._rng, (rows, w), p)
-                for w, p in zip(self._widths(), self.dropout_p, strict=True)
-            ]
+            return self.masks_for(self.draw_noise(rows), rows, (0, rows))
         total, rank, world = self.dropout_rows
-        return [
-            dropout_mask(self._rng, (total, w), p)[rank::world]
-            for w, p in zip(self._widths(), self.dropout_p, strict=True)
-        ]
+        return [m[rank::world] for m in self.masks_for(self.draw_noise(total), total, (0, total))]
 
     def draw_noise(self, rows: int) -> list[npt.NDArray[Any]]:
         """The draws of :meth:`draw_masks` (the same generator steps), for
@@ -158,10 +152,10 @@ class DNet(nn.Module):
         In training mode, dropout uses ``masks`` (:meth:`draw_masks` rows for ``x``),
         else masks drawn here; in eval mode there is no dropout.
         """
-        if self.training and masks is None:
-            masks = self.draw_masks(int(x.shape[0]))
         if not self.training:
             masks = None
+        elif masks is None:
+            masks = self.draw_masks(int(x.shape[0]))
         conv = torch.relu(self.conv1(x)).flatten(1)
         if masks is not None:
             conv = conv * masks[0]
