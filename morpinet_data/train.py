@@ -35,11 +35,13 @@ from __future__ import annotations
 import contextlib
 import csv
 import ctypes
+import functools
 import hashlib
 import io
 import itertools
 import json
 import logging
+import operator
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
@@ -261,15 +263,10 @@ class _BatchParts:
             (xb[a:b], yb[a:b], noise, rows, (a, b)) for a, b in itertools.pairwise(cuts) if b > a
         ]
         done = list(self.pool.map(self._part, jobs)) if self.pool else [self._part(j) for j in jobs]
-        loss = done[0][0]
-        for more, _ in done[1:]:
-            loss = loss + more
-        for i, p in enumerate(self.params):
-            g = done[0][1][i]
-            for _, grads in done[1:]:
-                g = g + grads[i]
-            p.grad = g
-        return float(loss)
+        # Summed in part order (left to right), whatever thread finished first.
+        for p, *grads in zip(self.params, *(g for _, g in done), strict=True):
+            p.grad = functools.reduce(operator.add, grads)
+        return float(functools.reduce(operator.add, (loss for loss, _ in done)))
 
     def close(self) -> None:
         if self.pool is not None:
@@ -325,11 +322,8 @@ def keep_freed_memory(limit_bytes: int = 1 << 30) -> Iterator[None]:
     try:
         libc = ctypes.CDLL(None)
         mallopt, malloc_trim = libc.mallopt, libc.malloc_trim
-    except (
-        OSError,
-        AttributeError,
-        TypeError,
-    ):  # pragma: no cover - not glibc (TypeError: Windows)
+    # Not glibc (TypeError: Windows, which has no CDLL(None)): nothing to tune.
+    except (OSError, AttributeError, TypeError):  # pragma: no cover
         yield
         return
     # Blocks up to 32 MiB from the heap (glibc's largest mmap threshold on 64-bit systems;
