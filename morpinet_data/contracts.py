@@ -345,17 +345,13 @@ def write_encoded_raw_mcap(
 ) -> None:
     """:func:`write_raw_mcap` of exports and fixes already encoded (:func:`encode_export`,
     :func:`encode_fixes`), e.g. each in the thread that parsed it."""
-    exports = [e.export for e in encoded]
-    fixes = rtk.fixes
+    exports, fixes = [e.export for e in encoded], rtk.fixes
     ids = [e.imu_id for e in exports]
     if len(set(ids)) != len(ids):
         raise InputFormatError(out, None, f"IMU ids must be unique, got {ids}")
-    payloads = [e.payloads for e in encoded]
-    rtk_channels = rtk.channels
-    records = [*(e.record for e in encoded), rtk.record]
     channels: list[ChannelStream] = []
     timeline = _imu_timeline(exports, fixes)  # one timeline: coarse UTC for the IMU clocks
-    for e, payload in zip(exports, payloads, strict=True):
+    for e, payload in ((enc.export, enc.payloads) for enc in encoded):
         channels.append(
             ChannelStream(
                 imu_topic(e.imu_id),
@@ -375,12 +371,12 @@ def write_encoded_raw_mcap(
                 },
             )
         )
-    channels.extend(rtk_channels)
+    channels.extend(rtk.channels)
     meta = _recording_meta(
         recording,
         "raw",
         ids,
-        records,
+        [*(e.record for e in encoded), rtk.record],
         units={
             "accel": "m/s^2",
             "gyro": "deg/s",

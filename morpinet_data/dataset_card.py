@@ -145,7 +145,7 @@ def card_extras(
             "split": split,
         }
         x = d = None
-        if split == "train" and dist.size and flags is not None and flat is not None:
+        if flags is not None and flat is not None and dist.size:  # the training split's
             clean = flags == 0
             x, d = flat.reshape(-1, n_ch, samples_per_window)[clean], dist[clean]
         return f"{WINDOWS_DIR}/{name}", record, dist, x, d

@@ -206,7 +206,7 @@ def window_table(
         x = synced.imu[imu_id].astype(np.float32)[idx]  # (n, 24, 6)
         flat = np.ascontiguousarray(x.transpose(0, 2, 1)).reshape(-1)
         samples = pa.FixedSizeListArray.from_arrays(from_numpy(flat), 6 * win.samples)
-        dh = from_numpy(w.dheading_rad.astype(np.float64), mask=np.isnan(w.dheading_rad))
+        dh = from_numpy(w.dheading_rad, mask=np.isnan(w.dheading_rad))
         parts.append(
             arrow_table(
                 [
