@@ -142,19 +142,18 @@ def _recording_meta(
     name: str,
     contract: str,
     imu_ids: Sequence[str],
-    sources: Sequence[Path | Mapping[str, object]],
+    sources: Sequence[Mapping[str, object]],
     units: Mapping[str, str],
     frames: Mapping[str, str],
     time_base: str,
     **extra: object,
 ) -> dict[str, str]:
-    """The ``recording`` metadata record; ``sources``: paths, or their :func:`file_record`."""
-    records = [dict(p) if isinstance(p, Mapping) else file_record(p) for p in sources]
+    """The ``recording`` metadata record; ``sources``: the :func:`file_record` of each input."""
     meta = {
         "name": name,
         "contract": contract,
         "imu_ids": json.dumps(list(imu_ids)),
-        "source_files": json.dumps(records),
+        "source_files": json.dumps([dict(r) for r in sources]),
         "units": json.dumps(dict(units)),
         "frames": json.dumps(dict(frames)),
         "time_base": time_base,
@@ -578,7 +577,7 @@ def write_published_mcap(
         traj.name.replace("/", "_"),
         "synced",
         list(traj.imu),
-        traj.files,
+        [file_record(p) for p in traj.files],
         units={"accel": "m/s^2", "gyro": "rad/s", "ned": "m", "time": "ns"},
         frames={"imu": "body: x forward, y right, z down", "rtk": "local NED (north, east, down)"},
         time_base="published epochs: 0 ns at the first epoch, 100 ms per epoch, 12 IMU samples each",
@@ -655,7 +654,7 @@ def write_synced_mcap(
         raw.name,
         "synced",
         list(imus),
-        [raw.path, *present],
+        [file_record(p) for p in (raw.path, *present)],
         units={"accel": "m/s^2", "gyro": "rad/s", "ned": "m", "time": "ns"},
         frames={"imu": "body: x forward, y right, z down", "rtk": "local NED (north, east, down)"},
         time_base="UTC ns (GNSS), RTK 10 Hz grid, 12 IMU samples per epoch",
