@@ -23,6 +23,7 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import os
 import struct
 import zlib
 from collections.abc import Iterable, Iterator, Mapping, Sequence
@@ -629,9 +630,14 @@ def _chunk_messages(
     """Append each group's log times, channel ids and newline-joined payloads of one chunk.
 
     Messages are located with the chunk's message indexes (numpy, no loop over
-    records; a file without indexes falls back to walking the records). Each
-    group's payloads are cut out with one boolean mask. The chunk CRC is checked.
+    records), checked against the chunk's own records; a file without indexes, or
+    whose index does not hold, falls back to walking the records. Each group's
+    payloads are cut out with one gather. The chunk's bounds, size and CRC are checked.
     """
+    if index.chunk_start_offset + index.chunk_length > os.fstat(f.fileno()).st_size:
+        raise InputFormatError(
+            path, None, f"chunk at offset {index.chunk_start_offset}: past the end of the file"
+        )
     f.seek(index.chunk_start_offset)
     rec = f.read(index.chunk_length)
     op, _, _, _, usize, crc = _CHUNK_HEAD.unpack_from(rec, 0)
@@ -643,32 +649,43 @@ def _chunk_messages(
     pos += 4 + clen
     (dlen,) = struct.unpack_from("<Q", rec, pos)
     data = rec[pos + 8 : pos + 8 + dlen]
-    if compression == "zstd":
+    if compression == "zstd" and zstandard.frame_content_size(data) >= 0:
         buf = zstandard.ZstdDecompressor().decompress(data, max_output_size=usize)
+    elif compression == "zstd":  # no size in the frame: grown as it decodes, not usize
+        buf = zstandard.ZstdDecompressor().decompressobj().decompress(data)
     elif compression == "":
         buf = data
     else:
         import lz4.frame  # optional: only for files written by other tools
 
         buf = lz4.frame.decompress(data)
+    if len(buf) != usize:
+        raise InputFormatError(
+            path,
+            None,
+            f"chunk at offset {index.chunk_start_offset}: {len(buf)} bytes of records, "
+            f"its header says {usize}",
+        )
     if crc and zlib.crc32(buf) != crc:
         raise InputFormatError(
             path, None, f"chunk at offset {index.chunk_start_offset}: CRC mismatch"
         )
     wanted = set().union(*(g.channels for g in groups))
-    located = _indexed_offsets(f, index, wanted)
-    if located is None:
-        located = _walk_offsets(buf, wanted)
-    located = {c: v for c, v in located.items() if v[1].size}
-    if not located:
-        return
     arr = np.frombuffer(buf, dtype=np.uint8)
-    offs_all = np.concatenate([o for _, o in located.values()])
-    times_all = np.concatenate([t for t, _ in located.values()])
-    owner_all = np.concatenate([np.full(o.size, c, np.int64) for c, (_, o) in located.items()])
-    order = np.argsort(offs_all, kind="stable")
-    offs, times, owner = offs_all[order], times_all[order], owner_all[order]
-    lens = arr[offs[:, None] + 1 + np.arange(8)].copy().view("<u8").ravel().astype(np.int64)
+    # The message indexes lie outside the chunk (its CRC does not cover them): what
+    # they locate is checked against the chunk's own records, and a chunk whose
+    # index does not hold is walked instead.
+    located = _indexed_offsets(f, index, wanted)
+    found = _message_runs(arr, located) if located is not None else None
+    if found is None:
+        found = _message_runs(arr, _walk_offsets(buf, wanted))
+    if found is None:
+        raise InputFormatError(
+            path, None, f"chunk at offset {index.chunk_start_offset}: corrupt message records"
+        )
+    if not found[0].size:
+        return
+    offs, times, owner, lens = found
     # Each message is the run [offset + 30, end): its last header byte (turned into
     # the newline separator) then its payload; between runs lie headers and any
     # other records.
@@ -696,6 +713,43 @@ def _chunk_messages(
         g.times.append(times[sel])
         g.owners.append(owner[sel])
         g.blobs.append(picked.buffers()[2][int(p_off[0]) : int(p_off[-1])].to_pybytes())
+
+
+# The fields of a message record before its publish time (packed, 23 bytes).
+_MSG_PREFIX_DTYPE = np.dtype(
+    [("op", "u1"), ("len", "<u8"), ("ch", "<u2"), ("seq", "<u4"), ("log", "<u8")]
+)
+
+
+def _message_runs(
+    arr: npt.NDArray[np.uint8],
+    located: Mapping[int, tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]],
+) -> tuple[npt.NDArray[np.int64], ...] | None:
+    """Offsets, log times (ns, as the records give them), channel ids and record lengths
+    of the located messages, in offset order; ``None`` unless each offset starts a whole
+    message record of the chunk ``arr`` on the channel it was located for, and no two
+    records overlap."""
+    located = {c: v for c, v in located.items() if v[1].size}
+    if not located:
+        empty = np.zeros(0, np.int64)
+        return empty, empty, empty, empty
+    offs_all = np.concatenate([o for _, o in located.values()])
+    owner_all = np.concatenate([np.full(o.size, c, np.int64) for c, (_, o) in located.items()])
+    order = np.argsort(offs_all, kind="stable")
+    offs, owner = offs_all[order], owner_all[order]
+    if offs[0] < 0 or offs[-1] > arr.size - _MSG_HEADER_DTYPE.itemsize:
+        return None
+    head = arr[offs[:, None] + np.arange(_MSG_PREFIX_DTYPE.itemsize)].copy()
+    fields = head.view(_MSG_PREFIX_DTYPE).ravel()
+    lens = fields["len"].astype(np.int64)  # a length of 2^63 or more turns negative: refused
+    ok = (
+        (fields["op"] == int(Opcode.MESSAGE)).all()
+        and (lens >= 22).all()
+        and (lens <= arr.size - 9 - offs).all()
+        and (offs[:-1] + 9 + lens[:-1] <= offs[1:]).all()
+        and (fields["ch"] == owner).all()
+    )
+    return (offs, fields["log"].astype(np.int64), owner, lens) if ok else None
 
 
 def _indexed_offsets(
@@ -788,6 +842,7 @@ def read_topic_frames(
                 raise InputFormatError(path, None, f"corrupt MCAP ({exc})") from None
     except OSError as exc:
         raise MorpinetError(f"{path}: cannot read ({exc.strerror})") from None
+    _check_counts(path, summary, by_topic, groups)
     frames: dict[str, pl.DataFrame] = {}
     topic_of = {cid: t for t, cid in by_topic.items()}
     for g in groups:
@@ -807,6 +862,21 @@ def read_topic_frames(
                 frame = frame.sort("log_time_ns", maintain_order=True)
             frames[topic_of[cid]] = frame
     return frames
+
+
+def _check_counts(
+    path: Path, summary: Any, by_topic: Mapping[str, int], groups: Sequence[_Group]
+) -> None:
+    """Each topic's messages found in the chunks number what the file's statistics say
+    (a damaged message index could otherwise drop messages silently)."""
+    counts = summary.statistics.channel_message_counts if summary.statistics else {}
+    for topic, cid in by_topic.items():
+        want = counts.get(cid)
+        got = sum(int((o == cid).sum()) for g in groups if cid in g.channels for o in g.owners)
+        if want is not None and got != want:
+            raise InputFormatError(
+                path, None, f"{topic}: {got} messages in the chunks, the statistics say {want}"
+            )
 
 
 def read_topic_frame(path: Path, topic: str) -> pl.DataFrame:

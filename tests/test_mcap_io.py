@@ -205,3 +205,76 @@ def test_reader_handles_files_without_message_indexes(tmp_path):
     frames = read_topic_frame(p, "/a"), read_topic_frame(p, "/b")
     assert frames[0]["x"].to_list() == [i * 0.5 for i in range(50)]
     assert frames[1]["log_time_ns"].to_list() == [i * 10 + 5 for i in range(50)]
+
+
+def _index_entries(path: Path) -> list[tuple[int, int]]:
+    """(file offset of the entry's chunk-offset field, chunk length) of every message-index
+    entry: each index record is opcode, length, channel (u2), byte count (u4), then
+    (log time u8, offset u8) pairs."""
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    data = path.read_bytes()
+    out = []
+    for ci in summary.chunk_indexes:
+        for off in ci.message_index_offsets.values():
+            n = int.from_bytes(data[off + 11 : off + 15], "little") // 16
+            out += [(off + 15 + 16 * k + 8, ci.chunk_length) for k in range(n)]
+    return out
+
+
+def test_corrupt_message_indexes_fall_back_to_the_chunks_records(raw_mcap, tmp_path):
+    """The message indexes are outside the chunks (no CRC covers them): an entry pointing
+    past the chunk, into the middle of a record, at a record of another channel, or at a
+    message already indexed is caught, and the chunk is walked instead (the same frames).
+    Found by a deep fuzz run: such an entry crashed the reader (a segfault in Arrow's take)."""
+    topics = ["/imu/4", "/imu/5", "/rtk/fix"]
+    clean = {t: read_topic_frame(raw_mcap, t) for t in topics}
+    data = raw_mcap.read_bytes()
+    entries = _index_entries(raw_mcap)
+    rng = np.random.default_rng(7)
+    picks = rng.choice(len(entries), size=12, replace=False)
+    offsets = [int.from_bytes(data[e : e + 8], "little") for e, _ in entries]
+    for k, i in enumerate(picks):
+        field, chunk_len = entries[i]
+        bad = [
+            chunk_len + 1000,  # past the chunk
+            offsets[i] + 3,  # inside its own record
+            2**63 + 5,  # negative as int64
+            offsets[(i + 1) % len(offsets)],  # another record (or the same one twice)
+        ][k % 4]
+        p = tmp_path / f"idx{k}.mcap"
+        p.write_bytes(data[:field] + bad.to_bytes(8, "little") + data[field + 8 :])
+        for t in topics:
+            assert read_topic_frame(p, t).equals(clean[t]), (k, t)
+
+
+def test_corrupt_records_in_a_chunk_without_crc_are_one_error(tmp_path):
+    """A chunk without a CRC (0: not computed, as MCAP allows) whose first message's
+    length field is damaged: one InputFormatError naming the file and the chunk, never
+    a crash (uncompressed chunks from the reference writer, so the record is patched
+    in place)."""
+    from mcap.writer import CompressionType, Writer
+
+    p = tmp_path / "crc0.mcap"
+    with open(p, "wb") as f:
+        w = Writer(f, compression=CompressionType.NONE, chunk_size=400)
+        w.start()
+        sid = w.register_schema("s", "jsonschema", b"{}")
+        a = w.register_channel("/a", "json", sid)
+        for i in range(40):
+            w.add_message(a, i * 10, json.dumps({"x": i * 0.5}).encode(), i * 10)
+        w.finish()
+    assert [r["x"] for r in read_topic_frame(p, "/a").to_dicts()] == [i * 0.5 for i in range(40)]
+    with open(p, "rb") as f:
+        chunk = min(make_reader(f).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)
+    data = bytearray(p.read_bytes())
+    start = chunk.chunk_start_offset
+    crc_at = start + 1 + 8 + 8 + 8 + 8  # opcode, length, start time, end time, size
+    records_at = crc_at + 4 + 4 + 8  # crc, compression "" (its u4 length), records length
+    while data[records_at] != 0x05:  # past the schema and channel records: a message
+        records_at += 9 + int.from_bytes(data[records_at + 1 : records_at + 9], "little")
+    data[crc_at : crc_at + 4] = bytes(4)
+    data[records_at + 1 : records_at + 9] = (2**40).to_bytes(8, "little")
+    p.write_bytes(bytes(data))
+    with pytest.raises(InputFormatError, match=rf"crc0\.mcap.*chunk at offset {start}"):
+        read_topic_frame(p, "/a")

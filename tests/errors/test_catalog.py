@@ -523,12 +523,6 @@ def _(c: Ctx) -> Case:
     return Case(["sync", p, "--out", c.d / "s.mcap"], ["g.mcap"])
 
 
-@case("sync", "raw mcap message index corrupt")
-def _(c: Ctx) -> Case:
-    p = _corrupt_record(c.real.raw_mcap, c.d / "g.mcap", 0x07)
-    return Case(["sync", p, "--out", c.d / "s.mcap"], ["g.mcap"])
-
-
 @case("sync", "raw mcap chunk index corrupt")
 def _(c: Ctx) -> Case:
     p = _corrupt_record(c.real.raw_mcap, c.d / "g.mcap", 0x08, 0x7F)
@@ -1319,3 +1313,26 @@ def test_bad_input_is_one_line_and_leaves_nothing(name: str, tmp_path: Path, rea
     for needle in c.needles:
         assert needle in lines[0], (needle, lines[0])
     assert files_under(tmp_path) == before, files_under(tmp_path) - before
+
+
+def test_sync_reads_through_a_corrupt_message_index(real: Real, tmp_path: Path) -> None:
+    """A message index overwritten (0xFF) is not bad input: the chunks it indexes are
+    whole (their CRCs hold), so the reader walks them, as the reference reader does, and
+    sync gives the same synced recording as from the intact file (every array and the
+    sync report; only the input's recorded sha256 differs). Until the reader checked what
+    the index locates, this ended in an error, or for some bytes a crash."""
+    from morpinet_data.contracts import read_synced
+
+    p = _corrupt_record(real.raw_mcap, tmp_path / "g.mcap", 0x07)
+    assert p.read_bytes() != real.raw_mcap.read_bytes()
+    r = run_cli("sync", p, "--out", tmp_path / "s.mcap")
+    assert r.exit_code == 0, r.stderr
+    ours, ref = read_synced(tmp_path / "s.mcap"), read_synced(real.synced_mcap)
+    np.testing.assert_array_equal(ours.epoch_ns, ref.epoch_ns)
+    np.testing.assert_array_equal(ours.ned_m, ref.ned_m)
+    assert ours.imu.keys() == ref.imu.keys()
+    for i in ref.imu:
+        np.testing.assert_array_equal(ours.imu[i], ref.imu[i])
+        np.testing.assert_array_equal(ours.imu_time_ns[i], ref.imu_time_ns[i])
+    assert ours.metadata.keys() == ref.metadata.keys()
+    assert ours.metadata["sync_report"] == ref.metadata["sync_report"]
