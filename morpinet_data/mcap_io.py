@@ -554,11 +554,34 @@ class McapContents:
     library: str
 
 
+# The smallest MCAP file: magic, an empty Header record, a Footer record, magic.
+_MIN_MCAP_BYTES = 2 * len(_MAGIC) + (1 + 8 + 4 + 4) + (1 + 8 + 8 + 8 + 4)
+
+
 def _open_reader(path: Path, f: io.BufferedReader) -> Any:
+    size = os.fstat(f.fileno()).st_size
+    if size == 0:
+        raise InputFormatError(path, None, "empty file (0 bytes), expected an MCAP file")
+    head = f.read(len(_MAGIC))
+    f.seek(max(0, size - len(_MAGIC)))
+    tail = f.read(len(_MAGIC))
+    f.seek(0)
+    if head != _MAGIC:
+        raise InputFormatError(path, None, "not a valid MCAP file (no MCAP magic at its start)")
+    if size < _MIN_MCAP_BYTES or tail != _MAGIC:
+        raise InputFormatError(
+            path,
+            None,
+            f"not a valid MCAP file (truncated: {size} bytes, no MCAP magic at its end)"
+            if tail != _MAGIC
+            else f"not a valid MCAP file (truncated: {size} bytes, an MCAP file has at least "
+            f"{_MIN_MCAP_BYTES})",
+        )
     try:
         return make_reader(f, validate_crcs=True)
     except (McapError, struct.error, ValueError, EOFError) as exc:
-        raise InputFormatError(path, None, f"not a valid MCAP file ({exc})") from None
+        detail = str(exc) or type(exc).__name__
+        raise InputFormatError(path, None, f"not a valid MCAP file ({detail})") from None
 
 
 def read_mcap(path: Path) -> McapContents:

@@ -553,6 +553,8 @@ def read_greis(path: Path, raw: bytes) -> RtkFixes:
             (the message names the byte offset).
     """
     path = Path(path)
+    if not raw:
+        raise InputFormatError(path, None, "empty file (0 bytes): no GREIS message")
     d = np.frombuffer(raw, dtype=np.uint8)
     report = GreisIngestReport(bytes_read=d.size)
     fr = _frame(d, report)

@@ -345,6 +345,12 @@ def _(c: Ctx) -> Case:
     return Case(_ingest_rtk(c, c.d / "rtk.nmea"), ["rtk.nmea"])
 
 
+@case("ingest", "rtk greis log empty")
+def _(c: Ctx) -> Case:
+    (c.d / "rtk.jps").write_bytes(b"")
+    return Case(_ingest_rtk(c, c.d / "rtk.jps"), ["rtk.jps", "empty file (0 bytes)"])
+
+
 @case("ingest", "rtk log random bytes")
 def _(c: Ctx) -> Case:
     p = _mutate_bytes(c.real.pos, c.d / "rtk.log", "random")
@@ -514,7 +520,7 @@ def _(c: Ctx) -> Case:
 @case("sync", "raw mcap truncated")
 def _(c: Ctx) -> Case:
     p = _mutate_bytes(c.real.raw_mcap, c.d / "g.mcap", "truncate")
-    return Case(["sync", p, "--out", c.d / "s.mcap"], ["g.mcap"])
+    return Case(["sync", p, "--out", c.d / "s.mcap"], ["g.mcap", "truncated"])
 
 
 @case("sync", "raw mcap chunk crc")
@@ -1234,9 +1240,9 @@ def _(c: Ctx) -> Case:
 # --------------------------------------------------------------------------- inspect
 
 
-def _inspect(c: Ctx, how: str, src: Path | None = None) -> Case:
+def _inspect(c: Ctx, how: str, src: Path | None = None, needle: str = "x.mcap") -> Case:
     p = _mutate_bytes(src or c.real.raw_mcap, c.d / "x.mcap", how)
-    return Case(["inspect", p], ["x.mcap"])
+    return Case(["inspect", p], ["x.mcap", needle])
 
 
 @case("inspect", "random bytes")
@@ -1246,12 +1252,12 @@ def _(c: Ctx) -> Case:
 
 @case("inspect", "empty")
 def _(c: Ctx) -> Case:
-    return _inspect(c, "empty")
+    return _inspect(c, "empty", needle="empty file (0 bytes)")
 
 
 @case("inspect", "truncated")
 def _(c: Ctx) -> Case:
-    return _inspect(c, "truncate")
+    return _inspect(c, "truncate", needle="truncated")
 
 
 @case("inspect", "chunk crc")
@@ -1261,7 +1267,7 @@ def _(c: Ctx) -> Case:
 
 @case("inspect", "synced truncated")
 def _(c: Ctx) -> Case:
-    return _inspect(c, "truncate", c.real.synced_mcap)
+    return _inspect(c, "truncate", c.real.synced_mcap, "truncated")
 
 
 @case("inspect", "footer cut")
