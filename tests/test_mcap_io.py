@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import jsonschema
 import numpy as np
@@ -187,21 +188,31 @@ def test_not_an_mcap_is_a_domain_error(tmp_path):
         read_mcap(p)
 
 
-def test_reader_handles_files_without_message_indexes(tmp_path):
-    """A file from the reference writer with chunk indexes only is read by walking records."""
-    from mcap.writer import IndexType, Writer
+def _reference_mcap(p: Path, n: int, topics: list[str], **writer: Any) -> Path:
+    """``n`` JSON messages per topic from the reference writer (``writer``: its options):
+    topic k's message i at 10 i + 5 k ns, ``{"x": i * 0.5}`` on the first, ``{"x": -i}`` after."""
+    from mcap.writer import Writer
 
-    p = tmp_path / "noindex.mcap"
     with open(p, "wb") as f:
-        w = Writer(f, index_types=IndexType.CHUNK, chunk_size=200)
+        w = Writer(f, **writer)
         w.start()
         sid = w.register_schema("s", "jsonschema", b"{}")
-        a = w.register_channel("/a", "json", sid)
-        b = w.register_channel("/b", "json", sid)
-        for i in range(50):
-            w.add_message(a, i * 10, json.dumps({"x": i * 0.5}).encode(), i * 10)
-            w.add_message(b, i * 10 + 5, json.dumps({"x": -i}).encode(), i * 10 + 5)
+        ids = [w.register_channel(t, "json", sid) for t in topics]
+        for i in range(n):
+            for k, cid in enumerate(ids):
+                x = i * 0.5 if k == 0 else -i
+                w.add_message(cid, i * 10 + 5 * k, json.dumps({"x": x}).encode(), i * 10 + 5 * k)
         w.finish()
+    return p
+
+
+def test_reader_handles_files_without_message_indexes(tmp_path):
+    """A file from the reference writer with chunk indexes only is read by walking records."""
+    from mcap.writer import IndexType
+
+    p = _reference_mcap(
+        tmp_path / "noindex.mcap", 50, ["/a", "/b"], index_types=IndexType.CHUNK, chunk_size=200
+    )
     frames = read_topic_frame(p, "/a"), read_topic_frame(p, "/b")
     assert frames[0]["x"].to_list() == [i * 0.5 for i in range(50)]
     assert frames[1]["log_time_ns"].to_list() == [i * 10 + 5 for i in range(50)]
@@ -253,17 +264,11 @@ def test_corrupt_records_in_a_chunk_without_crc_are_one_error(tmp_path):
     length field is damaged: one InputFormatError naming the file and the chunk, never
     a crash (uncompressed chunks from the reference writer, so the record is patched
     in place)."""
-    from mcap.writer import CompressionType, Writer
+    from mcap.writer import CompressionType
 
-    p = tmp_path / "crc0.mcap"
-    with open(p, "wb") as f:
-        w = Writer(f, compression=CompressionType.NONE, chunk_size=400)
-        w.start()
-        sid = w.register_schema("s", "jsonschema", b"{}")
-        a = w.register_channel("/a", "json", sid)
-        for i in range(40):
-            w.add_message(a, i * 10, json.dumps({"x": i * 0.5}).encode(), i * 10)
-        w.finish()
+    p = _reference_mcap(
+        tmp_path / "crc0.mcap", 40, ["/a"], compression=CompressionType.NONE, chunk_size=400
+    )
     assert [r["x"] for r in read_topic_frame(p, "/a").to_dicts()] == [i * 0.5 for i in range(40)]
     with open(p, "rb") as f:
         chunk = min(make_reader(f).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)
