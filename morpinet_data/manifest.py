@@ -26,10 +26,8 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from morpinet_data.engine import Engine, Job, is_uri, join_uri, run_job
-from morpinet_data.errors import MorpinetError, PipelineError
+from morpinet_data.errors import PipelineError
 
 __all__ = ["ManifestRecording", "ingest_sync_manifest", "ingest_sync_stage", "load_manifest"]
 
@@ -62,14 +60,12 @@ def load_manifest(path: Path) -> list[ManifestRecording]:
         PipelineError: not a mapping with ``recordings``, unknown keys, a
             duplicate name, no IMU, a bad date, or a local file that does not exist.
     """
+    from morpinet_data.pipeline import read_yaml_document
+
     path = Path(path)
-    try:
-        doc = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as exc:
-        raise MorpinetError(f"{path}: not a readable YAML/JSON manifest ({exc})") from None
+    _, doc, _, problems = read_yaml_document(path)  # problems: keys given twice
     if not isinstance(doc, dict) or not isinstance(doc.get("recordings"), list):
         raise PipelineError(path, ["expected a mapping with a 'recordings' list"])
-    problems: list[str] = []
     out: list[ManifestRecording] = []
     seen: set[str] = set()
     for i, r in enumerate(doc["recordings"]):

@@ -42,6 +42,7 @@ __all__ = [
     "Recording",
     "WindowConfig",
     "load_pipeline",
+    "read_yaml_document",
 ]
 
 SPLITS = ("train", "val", "test", "ins", "morpi_gain", "unused")
@@ -404,8 +405,13 @@ def _schema_problems(doc: Any, pos: dict[_Path, Pos]) -> list[str]:
     return [text for _, text in sorted(items, key=lambda t: t[0])]
 
 
-def _read_yaml(path: Path) -> tuple[bytes, Any, dict[_Path, Pos], list[str]]:
-    """The file's bytes, its document, positions and duplicated-key problems."""
+def read_yaml_document(path: Path) -> tuple[bytes, Any, dict[_Path, Pos], list[str]]:
+    """The file's bytes, its document, positions and duplicated-key problems.
+
+    Raises:
+        PipelineError: the file cannot be read, is not UTF-8 or not YAML (with line
+            and column where the parser gives them).
+    """
     try:
         raw_text = path.read_bytes()
     except OSError as exc:
@@ -517,7 +523,7 @@ def load_pipeline(
         PipelineError: every problem found, each with its position and field.
     """
     path = Path(path)
-    raw_text, doc, pos, problems = _read_yaml(path)
+    raw_text, doc, pos, problems = read_yaml_document(path)
     if not isinstance(doc, dict):
         where = _at(pos, ())
         raise PipelineError(

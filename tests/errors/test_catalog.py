@@ -33,6 +33,8 @@ VERBS = (
     "evaluate",
     "export-onnx",
     "inspect",
+    "navigate",
+    "ingest-sync",
 )
 
 
@@ -1294,10 +1296,91 @@ def _(c: Ctx) -> Case:
     return Case(["inspect", c.d / "nope.mcap"], ["nope.mcap"])
 
 
+def _navigate(c: Ctx, synced: Path, model: Path | None = None, out: str = "n.mcap") -> Case:
+    from realfiles import REPO
+
+    m = model if model is not None else REPO / "models" / "paper"
+    return Case(["navigate", synced, "--model", m, "--out", c.d / out], [])
+
+
+@case("navigate", "raw mcap given")
+def _(c: Ctx) -> Case:
+    k = _navigate(c, c.real.raw_mcap)
+    return Case(k.args, ["g.mcap", "not a synced MCAP"])
+
+
+@case("navigate", "model folder without weights")
+def _(c: Ctx) -> Case:
+    (c.d / "model").mkdir()
+    k = _navigate(c, c.real.synced_mcap, c.d / "model")
+    return Case(k.args, ["weights.pt"])
+
+
+@case("navigate", "out not mcap")
+def _(c: Ctx) -> Case:
+    k = _navigate(c, c.real.synced_mcap, out="n.txt")
+    return Case(k.args, ["n.txt", "must end in .mcap"])
+
+
+@case("navigate", "synced mcap truncated")
+def _(c: Ctx) -> Case:
+    p = _mutate_bytes(c.real.synced_mcap, c.d / "s.mcap", "truncate")
+    return Case(_navigate(c, p).args, ["s.mcap", "truncated"])
+
+
+def _manifest(c: Ctx, text: bytes) -> list[object]:
+    (c.d / "m.yaml").write_bytes(text)
+    return ["ingest-sync", c.d / "m.yaml", "--out-dir", c.d / "out"]
+
+
+_SAMPLE_REC = "recordings:\n  - name: g\n    imu: {{4: {imu}}}\n    rtk: {rtk}\n"
+
+
+def _sample_manifest(c: Ctx, extra: str = "") -> bytes:
+    from realfiles import SAMPLE
+
+    rec = _SAMPLE_REC.format(imu=SAMPLE / "raw_imu_g_4.csv.gz", rtk=SAMPLE / "rtk_g.nmea.gz")
+    return (rec + extra).encode()
+
+
+@case("ingest-sync", "manifest missing")
+def _(c: Ctx) -> Case:
+    return Case(["ingest-sync", c.d / "nope.yaml", "--out-dir", c.d / "out"], ["nope.yaml"])
+
+
+@case("ingest-sync", "manifest not utf-8")
+def _(c: Ctx) -> Case:
+    return Case(_manifest(c, b"recordings:\n  - name: g\xff\n"), ["m.yaml:2:", "UTF-8"])
+
+
+@case("ingest-sync", "manifest date out of range")
+def _(c: Ctx) -> Case:
+    args = _manifest(c, _sample_manifest(c, "    date: 2024-13-45\n"))
+    return Case(args, ["m.yaml", "month must be in 1..12"])
+
+
+@case("ingest-sync", "manifest key given twice")
+def _(c: Ctx) -> Case:
+    return Case(_manifest(c, _sample_manifest(c, "recordings: []\n")), ["key given twice"])
+
+
+@case("ingest-sync", "manifest imu file missing")
+def _(c: Ctx) -> Case:
+    text = _sample_manifest(c).replace(b"raw_imu_g_4.csv.gz", b"nope_4.csv")
+    return Case(_manifest(c, text), ["m.yaml", "nope_4.csv", "file not found"])
+
+
 # --------------------------------------------------------------------------- the tests
 
 
 def test_the_catalog_covers_every_verb() -> None:
+    """Every command of the CLI has cases (VERBS is checked against the app itself)."""
+    import typer
+
+    from morpinet_data.cli import app
+
+    commands = set(typer.main.get_command(app).commands)  # type: ignore[attr-defined]
+    assert set(VERBS) == commands
     verbs = {v for v, _ in CASES.values()}
     assert verbs == set(VERBS)
     assert len(CASES) >= 80
