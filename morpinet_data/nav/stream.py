@@ -50,7 +50,7 @@ import numpy as np
 import numpy.typing as npt
 
 from morpinet_data.contracts import SYNCED_IMU_CHANNELS
-from morpinet_data.errors import InputFormatError
+from morpinet_data.errors import InputFormatError, error_detail
 from morpinet_data.evaluate import EvalConfig, predict_distances, static_block
 from morpinet_data.foxglove import (
     frame_transform,
@@ -214,8 +214,22 @@ def dnet_predictor(model_dir: Path, backend: str = "auto") -> tuple[Callable[[Ar
             raise InputFormatError(onnx_path, None, "onnxruntime is not installed") from None
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = 1
-        sess = ort.InferenceSession(str(onnx_path), opts, providers=["CPUExecutionProvider"])
-        name = sess.get_inputs()[0].name
+        try:
+            sess = ort.InferenceSession(str(onnx_path), opts, providers=["CPUExecutionProvider"])
+        except Exception as exc:  # ORT raises its own (pybind) types for a bad file
+            raise InputFormatError(
+                onnx_path, None, f"not a readable ONNX model ({error_detail(exc)})"
+            ) from None
+        inputs = sess.get_inputs()
+        shape = list(inputs[0].shape) if len(inputs) == 1 else []
+        if len(shape) != 3 or shape[1:] != [6, 24] or len(sess.get_outputs()) != 1:
+            found = [list(i.shape) for i in inputs]
+            raise InputFormatError(
+                onnx_path,
+                None,
+                f"not a D-Net export: input(s) {found}, expected one (batch, 6, 24) and one output",
+            )
+        name = inputs[0].name
 
         def run_onnx(win: Array) -> float:
             x = np.ascontiguousarray(win.astype(np.float32).T[None])

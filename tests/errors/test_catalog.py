@@ -1328,6 +1328,35 @@ def _(c: Ctx) -> Case:
     return Case(_navigate(c, p).args, ["s.mcap", "truncated"])
 
 
+def _model_copy(c: Ctx) -> Path:
+    import shutil
+
+    from realfiles import REPO
+
+    return Path(shutil.copytree(REPO / "models" / "paper", c.d / "model"))
+
+
+@case("navigate", "dnet.onnx damaged")
+def _(c: Ctx) -> Case:
+    pytest.importorskip("onnxruntime")
+    m = _model_copy(c)
+    (m / "dnet.onnx").write_bytes((m / "dnet.onnx").read_bytes()[:1000])
+    return Case(_navigate(c, c.real.synced_mcap, m).args, ["dnet.onnx", "not a readable ONNX"])
+
+
+@case("navigate", "dnet.onnx of another model")
+def _(c: Ctx) -> Case:
+    onnx = pytest.importorskip("onnx")
+    pytest.importorskip("onnxruntime")
+    h = onnx.helper
+    x = h.make_tensor_value_info("x", onnx.TensorProto.FLOAT, [1, 3])
+    y = h.make_tensor_value_info("y", onnx.TensorProto.FLOAT, [1, 3])
+    graph = h.make_graph([h.make_node("Identity", ["x"], ["y"])], "g", [x], [y])
+    m = _model_copy(c)
+    onnx.save(h.make_model(graph, opset_imports=[h.make_opsetid("", 13)]), m / "dnet.onnx")
+    return Case(_navigate(c, c.real.synced_mcap, m).args, ["dnet.onnx", "not a D-Net export"])
+
+
 def _manifest(c: Ctx, text: bytes) -> list[object]:
     (c.d / "m.yaml").write_bytes(text)
     return ["ingest-sync", c.d / "m.yaml", "--out-dir", c.d / "out"]
