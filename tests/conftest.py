@@ -10,6 +10,7 @@ project's own writers, from real rows.
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +26,28 @@ SAMPLE = REPO / "data" / "sample"
 def _shared_root() -> Path:
     env = os.environ.get("MORPINET_DATA")
     return Path(env) if env else REPO.parent / "shared" / "datasets" / "morpinet-public"
+
+
+def _file_stats(root: Path) -> dict[str, tuple[int, int]]:
+    return {
+        str(p.relative_to(root)): (p.stat().st_size, p.stat().st_mtime_ns)
+        for p in sorted(root.rglob("*"))
+        if p.is_file()
+    }
+
+
+@pytest.fixture(scope="session", autouse=True)
+def shared_dataset_untouched() -> Iterator[None]:
+    """No test may change the shared dataset (it is read-only, but the tests run as root
+    on CI, and a symlinked copy written through once emptied one of its files): every
+    file's size and mtime are the same after the session as before it."""
+    root = _shared_root()
+    before = _file_stats(root) if root.is_dir() else {}
+    yield
+    if before:
+        after = _file_stats(root)
+        changed = sorted(k for k in before.keys() | after.keys() if before.get(k) != after.get(k))
+        assert not changed, f"tests changed the shared dataset at {root}: {changed[:5]}"
 
 
 @pytest.fixture(scope="session")

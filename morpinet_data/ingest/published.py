@@ -12,11 +12,12 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 from pathlib import Path
+from tokenize import TokenError
 
 import numpy as np
 import numpy.typing as npt
 
-from morpinet_data.errors import InputFormatError, MorpinetError
+from morpinet_data.errors import InputFormatError, MorpinetError, error_detail
 
 __all__ = [
     "SAMPLES_PER_EPOCH",
@@ -70,8 +71,12 @@ def list_trajectories(root: Path) -> list[str]:
 def _load(path: Path, cols: int, check_values: bool = True) -> npt.NDArray[np.float64]:
     try:
         arr = np.load(path, allow_pickle=False, mmap_mode=None if check_values else "r")
-    except (OSError, ValueError) as exc:
+    except (OSError, ValueError, EOFError) as exc:  # EOFError: an empty file
         raise InputFormatError(path, None, f"not a readable .npy array ({exc})") from None
+    except (SyntaxError, TokenError) as exc:  # numpy parses the header as a Python literal
+        raise InputFormatError(
+            path, None, f"not a readable .npy array (header: {error_detail(exc)})"
+        ) from None
     if arr.ndim != 2 or arr.shape[1] != cols or not np.issubdtype(arr.dtype, np.floating):
         raise InputFormatError(
             path, None, f"expected a float (N, {cols}) array, found {arr.dtype} {arr.shape}"

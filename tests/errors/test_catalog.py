@@ -727,6 +727,28 @@ def _(c: Ctx) -> Case:
     )
 
 
+@case("import-published", "imu npy header damaged")
+def _(c: Ctx) -> Case:
+    """Byte 10 of the header (its dict literal) set to a quote: numpy's header parser
+    raised tokenize.TokenError (an internal error) before the reader caught it."""
+    root = _root_copy(c)
+    link = root / "dataset/syncdata/morpi_train/imu/IMU_j.npy"
+    b = bytearray(link.read_bytes())
+    b[10] = ord("'")
+    link.unlink()  # a symlink into the shared dataset: replaced, never written through
+    link.write_bytes(bytes(b))
+    return Case(_import_one(root, "morpi_train/j", c.d / "j.mcap"), ["IMU_j.npy", "header"])
+
+
+@case("import-published", "rtk npy empty")
+def _(c: Ctx) -> Case:
+    root = _root_copy(c)
+    link = root / "dataset/syncdata/morpi_train/rtk/ned_k.npy"
+    link.unlink()  # a symlink into the shared dataset: replaced, never written through
+    link.write_bytes(b"")
+    return Case(_import_one(root, "morpi_train/k", c.d / "k.mcap"), ["ned_k.npy", "not a readable"])
+
+
 @case("import-published", "rtk npy random bytes")
 def _(c: Ctx) -> Case:
     root = _root_copy(c)
