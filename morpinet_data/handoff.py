@@ -17,8 +17,10 @@ per array, dtype, shape, memory order and byte offset), then the raw arrays,
 each 64-byte aligned: ``epoch_ns`` int64 (M,), ``ned_m`` float64 (M, 3),
 ``interpolated`` bool (M,), and per IMU id ``imu.<id>`` float64 (12 M, 6)
 (accel m/s^2, gyro rad/s, body frame), ``imu_time_ns.<id>`` int64 (12 M,),
-``source_index.<id>`` int64 (12 M,); the ``quality`` strings and the CRC32 of
-the data section (checked on every read) are in the header.
+``source_index.<id>`` int64 (12 M,); the ``quality`` strings are in the header,
+and so is ``crc32``: the CRC32 of the header's own JSON (without that field, as
+:func:`json.dumps` writes it) followed by the data section, checked on every read, so
+a damaged quality string, dtype, shape or offset is caught as a damaged array is.
 Read with one ``read`` and ``numpy.frombuffer`` (no pickles, no zip).
 """
 
@@ -55,7 +57,7 @@ __all__ = [
     "write_published_handoff",
 ]
 
-FORMAT = "morpinet-data synced hand-off 1"
+FORMAT = "morpinet-data synced hand-off 2"  # 2: the CRC covers the header too
 _ALIGN = 64
 
 
@@ -123,17 +125,16 @@ def write_handoff(
         c = a.T if layout[name]["order"] == "F" else a  # C-contiguous: its bytes in order
         pieces.append(memoryview(np.ascontiguousarray(c).reshape(-1).view(np.uint8).data))
         at = start + a.nbytes
-    crc = 0
-    for piece in pieces:
-        crc = zlib.crc32(piece, crc)
-    header = {
+    header: dict[str, Any] = {
         "format": FORMAT,
         "mcap_sha256": mcap_sha256 if mcap_sha256 is not None else sha256_file(mcap),
         "quality": [str(q) for q in quality],
         "arrays": layout,
-        "data_crc32": crc,
     }
-    head = (json.dumps(header, separators=(",", ":")) + "\n").encode()
+    crc = zlib.crc32(_header_text(header))
+    for piece in pieces:
+        crc = zlib.crc32(piece, crc)
+    head = _header_text({**header, "crc32": crc}) + b"\n"
     base = -(-len(head) // _ALIGN) * _ALIGN
     with atomic_output(handoff_path(mcap)) as f:
         f.write(head.ljust(base, b" "))
@@ -201,7 +202,8 @@ def read_handoff(mcap: Path, mcap_sha256: str) -> SyncedRecording | None:
         if header.get("format") != FORMAT or header.get("mcap_sha256") != mcap_sha256:
             return None
         base = -(-(end + 1) // _ALIGN) * _ALIGN
-        if zlib.crc32(memoryview(blob)[base:]) != header["data_crc32"]:
+        want = header.pop("crc32")
+        if zlib.crc32(memoryview(blob)[base:], zlib.crc32(_header_text(header))) != want:
             return None  # damaged (truncated, overwritten): read the MCAP instead
         data: dict[str, npt.NDArray[Any]] = {}
         for name, spec in header["arrays"].items():
@@ -211,9 +213,14 @@ def read_handoff(mcap: Path, mcap_sha256: str) -> SyncedRecording | None:
             flat = np.frombuffer(blob, dtype, count, base + int(spec["offset"]))
             data[name] = flat.reshape(shape, order=spec["order"])
         quality = [str(q) for q in header["quality"]]
-    except (OSError, ValueError, KeyError, TypeError):
-        return None
-    return _synced_from(mcap, (contents, rec, imu_topics), data, quality)
+        return _synced_from(mcap, (contents, rec, imu_topics), data, quality)
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return None  # not a hand-off this reader can trust: read the MCAP instead
+
+
+def _header_text(header: Mapping[str, Any]) -> bytes:
+    """The header as the writer writes it (the CRC is taken over these bytes)."""
+    return json.dumps(header, separators=(",", ":")).encode()
 
 
 def _synced_from(

@@ -18,7 +18,7 @@ from morpinet_data.contracts import (
     sha256_file,
     write_published_mcap,
 )
-from morpinet_data.handoff import handoff_path, read_handoff
+from morpinet_data.handoff import handoff_path, read_handoff, synced_for_windows
 from morpinet_data.ingest.published import load_published
 from morpinet_data.pipeline import load_pipeline
 from morpinet_data.windows import build_dataset
@@ -133,3 +133,26 @@ def test_flipped_byte_in_the_handoff_is_caught(imported, tmp_path):
     blob[-100] ^= 0x01  # inside the last array
     handoff_path(mcap).write_bytes(bytes(blob))
     assert read_handoff(mcap, sha256_file(mcap)) is None
+
+
+def test_damaged_header_is_caught(imported, tmp_path):
+    """The CRC covers the header too: a quality string, an array's offset or its name
+    changed in place (the JSON still parses) is refused, and the MCAP is read instead
+    (found by a byte-flip scan: such a header gave wrong arrays, or a KeyError)."""
+    mcap = tmp_path / "g.mcap"
+    mcap.write_bytes(_mcap(imported, "g").read_bytes())
+    good = handoff_path(_mcap(imported, "g")).read_bytes()
+    for old, new in [
+        (b'"unknown"', b'"unknowo"'),  # the first epoch's fix quality
+        (b'"offset":0', b'"offset":8'),  # the first array read 8 bytes late
+        (b'"source_index.', b'"sourcd_index.'),  # an array the reader needs, renamed
+    ]:
+        assert old in good
+        handoff_path(mcap).write_bytes(good.replace(old, new, 1))
+        assert read_handoff(mcap, sha256_file(mcap)) is None, old
+        synced, _ = synced_for_windows(mcap)
+        ref = read_synced(mcap)
+        assert synced.quality == ref.quality
+        np.testing.assert_array_equal(synced.epoch_ns, ref.epoch_ns)
+        for i in ref.imu:
+            np.testing.assert_array_equal(synced.source_index[i], ref.source_index[i])
