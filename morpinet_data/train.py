@@ -52,7 +52,7 @@ import numpy as np
 
 from morpinet_data import __version__
 from morpinet_data.atomic import atomic_output, make_parent_dirs
-from morpinet_data.errors import MorpinetError, reading
+from morpinet_data.errors import MorpinetError, error_detail, reading
 from morpinet_data.layout import (
     CHECKPOINT,
     CHECKPOINT_META,
@@ -200,9 +200,16 @@ def _load_checkpoint(folder: Path, cfg: TrainConfig, dataset_sha: str) -> dict[s
         return None
     try:
         state: dict[str, Any] = torch.load(path, map_location="cpu", weights_only=True)
-        meta = state["meta"]
     except Exception as exc:  # a truncated or foreign file
-        raise MorpinetError(f"{path}: not a readable training checkpoint ({exc})") from None
+        raise MorpinetError(
+            f"{path}: not a readable training checkpoint ({error_detail(exc)})"
+        ) from None
+    meta = state.get("meta") if isinstance(state, dict) else None
+    if not isinstance(meta, dict) or not isinstance(meta.get("epochs_done"), int):
+        raise MorpinetError(
+            f"{path}: not a training checkpoint of this tool (no 'meta' record with "
+            "'epochs_done'); remove it or train without --resume"
+        )
     if meta.get("config_sha256") != config_sha256(cfg):
         raise MorpinetError(
             f"{path}: checkpoint of other training settings (config sha256 "

@@ -207,6 +207,26 @@ def test_resume_refuses_a_checkpoint_of_other_settings(tiny, tmp_path):
         train_dnet(ds, other, checkpoint_dir=out, resume=True)
 
 
+def test_resume_refuses_a_file_that_is_not_a_checkpoint(tiny, tmp_path):
+    """A checkpoint.pt torch can load but without this tool's 'meta' record (a list, or
+    a dict without it) is one MorpinetError, not an AttributeError; random bytes too."""
+    import torch
+
+    pipe, build = tiny
+    out, ds = tmp_path / "m", build / "datasets" / "tiny"
+    out.mkdir()
+    cfg = TrainConfig.from_pipeline(pipe.training, epochs=1)
+    for obj in ({"meta": [1, 2]}, {"x": 1}, [1]):
+        torch.save(obj, out / "checkpoint.pt")
+        with pytest.raises(MorpinetError, match="not a training checkpoint of this tool"):
+            train_dnet(ds, cfg, checkpoint_dir=out, resume=True)
+    (out / "checkpoint.pt").write_bytes(bytes(range(256)) * 4)
+    with pytest.raises(
+        MorpinetError, match=r"not a readable training checkpoint \([^\n]{1,160}\)$"
+    ):
+        train_dnet(ds, cfg, checkpoint_dir=out, resume=True)
+
+
 def _weights_digest(result) -> str:
     import hashlib
 
