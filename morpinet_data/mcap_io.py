@@ -633,7 +633,7 @@ def read_metadata(path: Path, name: str) -> dict[str, str]:
 
 
 _CHUNK_HEAD = struct.Struct("<BQQQQI")  # opcode, length, start, end, uncompressed size, crc
-_MSG_FIELDS = struct.Struct("<HIQQ")  # channel, sequence, log time, publish time
+_MSG_CHANNEL = struct.Struct("<H")  # a message record's channel id, after its 9-byte prefix
 _REC_HEAD = struct.Struct("<BQ")
 
 
@@ -648,16 +648,17 @@ class _Group:
 
 
 def _chunk_messages(
-    path: Path, f: io.BufferedReader, index: ChunkIndex, groups: Sequence[_Group]
+    path: Path, f: io.BufferedReader, size: int, index: ChunkIndex, groups: Sequence[_Group]
 ) -> None:
     """Append each group's log times, channel ids and newline-joined payloads of one chunk.
 
     Messages are located with the chunk's message indexes (numpy, no loop over
     records), checked against the chunk's own records; a file without indexes, or
     whose index does not hold, falls back to walking the records. Each group's
-    payloads are cut out with one gather. The chunk's bounds, size and CRC are checked.
+    payloads are cut out with one gather. The chunk's bounds (``size``: the file's
+    bytes), its records' size and its CRC are checked.
     """
-    if index.chunk_start_offset + index.chunk_length > os.fstat(f.fileno()).st_size:
+    if index.chunk_start_offset + index.chunk_length > size:
         raise InputFormatError(
             path, None, f"chunk at offset {index.chunk_start_offset}: past the end of the file"
         )
@@ -745,19 +746,18 @@ _MSG_PREFIX_DTYPE = np.dtype(
 
 
 def _message_runs(
-    arr: npt.NDArray[np.uint8],
-    located: Mapping[int, tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]],
+    arr: npt.NDArray[np.uint8], located: Mapping[int, npt.NDArray[np.int64]]
 ) -> tuple[npt.NDArray[np.int64], ...] | None:
     """Offsets, log times (ns, as the records give them), channel ids and record lengths
     of the located messages, in offset order; ``None`` unless each offset starts a whole
     message record of the chunk ``arr`` on the channel it was located for, and no two
     records overlap."""
-    located = {c: v for c, v in located.items() if v[1].size}
+    located = {c: o for c, o in located.items() if o.size}
     if not located:
         empty = np.zeros(0, np.int64)
         return empty, empty, empty, empty
-    offs_all = np.concatenate([o for _, o in located.values()])
-    owner_all = np.concatenate([np.full(o.size, c, np.int64) for c, (_, o) in located.items()])
+    offs_all = np.concatenate(list(located.values()))
+    owner_all = np.concatenate([np.full(o.size, c, np.int64) for c, o in located.items()])
     order = np.argsort(offs_all, kind="stable")
     offs, owner = offs_all[order], owner_all[order]
     if offs[0] < 0 or offs[-1] > arr.size - _MSG_HEADER_DTYPE.itemsize:
@@ -777,40 +777,40 @@ def _message_runs(
 
 def _indexed_offsets(
     f: io.BufferedReader, index: ChunkIndex, channels: Iterable[int]
-) -> dict[int, tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]] | None:
+) -> dict[int, npt.NDArray[np.int64]] | None:
+    """Channel -> offsets of its messages in the chunk, from the chunk's message indexes
+    (None: the chunk has none, or one is not a message index of that channel)."""
     if not index.message_index_offsets:  # written without message indexes: walk the records
         return None
     want = [c for c in channels if c in index.message_index_offsets]
-    out: dict[int, tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]] = {}
+    out: dict[int, npt.NDArray[np.int64]] = {}
     for cid in want:
         f.seek(index.message_index_offsets[cid])
         head = f.read(15)
         op, _, ch, nbytes = struct.unpack("<BQHI", head)
         if op != Opcode.MESSAGE_INDEX or ch != cid:
             return None
-        pairs = np.frombuffer(f.read(nbytes), dtype="<u8").reshape(-1, 2).astype(np.int64)
-        order = np.argsort(pairs[:, 0], kind="stable")
-        out[cid] = (pairs[order, 0], pairs[order, 1])
+        pairs = np.frombuffer(f.read(nbytes), dtype="<u8").reshape(-1, 2)  # (log time, offset)
+        out[cid] = pairs[:, 1].astype(np.int64)
     return out
 
 
-def _walk_offsets(
-    buf: bytes, channels: Iterable[int]
-) -> dict[int, tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]]:
+def _walk_offsets(buf: bytes, channels: Iterable[int]) -> dict[int, npt.NDArray[np.int64]]:
+    """Channel -> offsets of its messages, walking the chunk's records one by one (each
+    record's position follows from the one before)."""
     wanted = set(channels)
-    found: dict[int, tuple[list[int], list[int]]] = {c: ([], []) for c in wanted}
+    found: dict[int, list[int]] = {c: [] for c in wanted}
     pos, end = 0, len(buf)
-    head, fields = _REC_HEAD.unpack_from, _MSG_FIELDS.unpack_from
+    head, channel = _REC_HEAD.unpack_from, _MSG_CHANNEL.unpack_from
     msg = int(Opcode.MESSAGE)
     while pos < end:
         op, length = head(buf, pos)
         if op == msg:
-            ch, _, log_time, _ = fields(buf, pos + 9)
+            (ch,) = channel(buf, pos + 9)
             if ch in wanted:
-                found[ch][0].append(log_time)
-                found[ch][1].append(pos)
+                found[ch].append(pos)
         pos += 9 + length
-    return {c: (np.asarray(t, np.int64), np.asarray(o, np.int64)) for c, (t, o) in found.items()}
+    return {c: np.asarray(o, np.int64) for c, o in found.items()}
 
 
 def read_topic_frames(
@@ -856,11 +856,12 @@ def read_topic_frames(
                 keyed.setdefault(key, _Group(channels=set())).channels.add(cid)
                 layouts[cid] = layout
             groups = list(keyed.values())
+            size = os.fstat(f.fileno()).st_size
             try:
                 for index in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
                     offsets = index.message_index_offsets
                     if not offsets or set(by_topic.values()) & offsets.keys():
-                        _chunk_messages(path, f, index, groups)
+                        _chunk_messages(path, f, size, index, groups)
             except (struct.error, zstandard.ZstdError, UnicodeDecodeError) as exc:
                 raise InputFormatError(path, None, f"corrupt MCAP ({exc})") from None
     except OSError as exc:
