@@ -350,14 +350,15 @@ def write_encoded_raw_mcap(
         raise InputFormatError(out, None, f"IMU ids must be unique, got {ids}")
     channels: list[ChannelStream] = []
     timeline = _imu_timeline(exports, fixes)  # one timeline: coarse UTC for the IMU clocks
-    for e, payload in ((enc.export, enc.payloads) for enc in encoded):
+    for enc in encoded:
+        e = enc.export
         channels.append(
             ChannelStream(
                 imu_topic(e.imu_id),
                 SCHEMA_RAW_IMU,
                 _schema_bytes(SCHEMA_RAW_IMU),
                 e.data["device_time_ns"].to_numpy() + timeline[e.imu_id].offset_ns,
-                payload,
+                enc.payloads,
                 {
                     "clock": f"dot_device:{e.device_tag or e.imu_id}",
                     "clock_note": "device time = unwrapped SampleTimeFine (us) * 1000 "
