@@ -1318,36 +1318,33 @@ def _(c: Ctx) -> Case:
     return Case(["inspect", c.d / "nope.mcap"], ["nope.mcap"])
 
 
-def _navigate(c: Ctx, synced: Path, model: Path | None = None, out: str = "n.mcap") -> Case:
+def _navigate(c: Ctx, synced: Path, model: Path | None = None, out: str = "n.mcap") -> list[object]:
     from realfiles import REPO
 
     m = model if model is not None else REPO / "models" / "paper"
-    return Case(["navigate", synced, "--model", m, "--out", c.d / out], [])
+    return ["navigate", synced, "--model", m, "--out", c.d / out]
 
 
 @case("navigate", "raw mcap given")
 def _(c: Ctx) -> Case:
-    k = _navigate(c, c.real.raw_mcap)
-    return Case(k.args, ["g.mcap", "not a synced MCAP"])
+    return Case(_navigate(c, c.real.raw_mcap), ["g.mcap", "not a synced MCAP"])
 
 
 @case("navigate", "model folder without weights")
 def _(c: Ctx) -> Case:
     (c.d / "model").mkdir()
-    k = _navigate(c, c.real.synced_mcap, c.d / "model")
-    return Case(k.args, ["weights.pt"])
+    return Case(_navigate(c, c.real.synced_mcap, c.d / "model"), ["weights.pt"])
 
 
 @case("navigate", "out not mcap")
 def _(c: Ctx) -> Case:
-    k = _navigate(c, c.real.synced_mcap, out="n.txt")
-    return Case(k.args, ["n.txt", "must end in .mcap"])
+    return Case(_navigate(c, c.real.synced_mcap, out="n.txt"), ["n.txt", "must end in .mcap"])
 
 
 @case("navigate", "synced mcap truncated")
 def _(c: Ctx) -> Case:
     p = _mutate_bytes(c.real.synced_mcap, c.d / "s.mcap", "truncate")
-    return Case(_navigate(c, p).args, ["s.mcap", "truncated"])
+    return Case(_navigate(c, p), ["s.mcap", "truncated"])
 
 
 def _model_copy(c: Ctx) -> Path:
@@ -1363,7 +1360,7 @@ def _(c: Ctx) -> Case:
     pytest.importorskip("onnxruntime")
     m = _model_copy(c)
     (m / "dnet.onnx").write_bytes((m / "dnet.onnx").read_bytes()[:1000])
-    return Case(_navigate(c, c.real.synced_mcap, m).args, ["dnet.onnx", "not a readable ONNX"])
+    return Case(_navigate(c, c.real.synced_mcap, m), ["dnet.onnx", "not a readable ONNX"])
 
 
 @case("navigate", "dnet.onnx of another model")
@@ -1376,7 +1373,7 @@ def _(c: Ctx) -> Case:
     graph = h.make_graph([h.make_node("Identity", ["x"], ["y"])], "g", [x], [y])
     m = _model_copy(c)
     onnx.save(h.make_model(graph, opset_imports=[h.make_opsetid("", 13)]), m / "dnet.onnx")
-    return Case(_navigate(c, c.real.synced_mcap, m).args, ["dnet.onnx", "not a D-Net export"])
+    return Case(_navigate(c, c.real.synced_mcap, m), ["dnet.onnx", "not a D-Net export"])
 
 
 def _manifest(c: Ctx, text: bytes) -> list[object]:
@@ -1387,7 +1384,7 @@ def _manifest(c: Ctx, text: bytes) -> list[object]:
 _SAMPLE_REC = "recordings:\n  - name: g\n    imu: {{4: {imu}}}\n    rtk: {rtk}\n"
 
 
-def _sample_manifest(c: Ctx, extra: str = "") -> bytes:
+def _sample_manifest(extra: str = "") -> bytes:
     from realfiles import SAMPLE
 
     rec = _SAMPLE_REC.format(imu=SAMPLE / "raw_imu_g_4.csv.gz", rtk=SAMPLE / "rtk_g.nmea.gz")
@@ -1406,18 +1403,18 @@ def _(c: Ctx) -> Case:
 
 @case("ingest-sync", "manifest date out of range")
 def _(c: Ctx) -> Case:
-    args = _manifest(c, _sample_manifest(c, "    date: 2024-13-45\n"))
+    args = _manifest(c, _sample_manifest("    date: 2024-13-45\n"))
     return Case(args, ["m.yaml", "month must be in 1..12"])
 
 
 @case("ingest-sync", "manifest key given twice")
 def _(c: Ctx) -> Case:
-    return Case(_manifest(c, _sample_manifest(c, "recordings: []\n")), ["key given twice"])
+    return Case(_manifest(c, _sample_manifest("recordings: []\n")), ["key given twice"])
 
 
 @case("ingest-sync", "manifest imu file missing")
 def _(c: Ctx) -> Case:
-    text = _sample_manifest(c).replace(b"raw_imu_g_4.csv.gz", b"nope_4.csv")
+    text = _sample_manifest().replace(b"raw_imu_g_4.csv.gz", b"nope_4.csv")
     return Case(_manifest(c, text), ["m.yaml", "nope_4.csv", "file not found"])
 
 
