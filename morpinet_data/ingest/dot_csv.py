@@ -425,6 +425,113 @@ def _note_truncated_final(report: DotIngestReport, path: Path, line_no: int) -> 
     log.warning("%s: %s", path, msg)
 
 
+def _parse_checked(
+    body: bytes, headers: list[str], path: Path, first_line_no: int, report: DotIngestReport
+) -> tuple[pl.DataFrame, bytes, int]:
+    """The rows of any export, every line checked (field count, numbers); the first
+    bad line is the error, naming it. A cut-off final line is dropped and noted in
+    ``report``.
+
+    Returns:
+        (rows with ``headers`` columns, the body they came from, lines).
+    """
+    starts, ends = _line_bounds(body)
+    lengths = ends - starts
+    arr = np.frombuffer(body, dtype=np.uint8)
+    # Commas per line in one pass: the sum from a line's start to the next line's start
+    # (its newline is no comma; the starts strictly increase and lie inside the body).
+    comma = (arr == 44).view(np.uint8)
+    n_commas = (
+        np.add.reduceat(comma, starts, dtype=np.int64) if starts.size else np.zeros(0, np.int64)
+    )
+    # Content length without trailing ", " padding decides the field count.
+    blank = lengths == 0
+    # Trailing blank lines at the end are harmless; strip them.
+    nonblank = np.flatnonzero(~blank)
+    if nonblank.size == 0:
+        raise InputFormatError(path, first_line_no, "no data rows after the header")
+    last = int(nonblank[-1])
+    starts, ends, n_commas, blank = (
+        starts[: last + 1],
+        ends[: last + 1],
+        n_commas[: last + 1],
+        blank[: last + 1],
+    )
+
+    n_fields = len(headers)
+    ends_with_comma = np.zeros(len(starts), dtype=bool)
+    nz = ends > starts
+    tail = arr[np.maximum(ends - 1, 0)]
+    tail2 = arr[np.maximum(ends - 2, 0)]
+    ends_with_comma[nz] = (tail[nz] == 44) | ((tail[nz] == 32) & (tail2[nz] == 44))
+    fields_per_line = n_commas + 1 - ends_with_comma.astype(np.int64)
+    bad = blank | (fields_per_line != n_fields)
+    truncated_final = False
+    lost_tail = len(ends_with_comma) > 1 and ends_with_comma[:-1].all() and not ends_with_comma[-1]
+    if (bad[-1] or lost_tail) and fields_per_line[-1] <= n_fields:
+        # A cut-off final line: fewer fields, or missing the trailing separator
+        # every other line has. Dropped with a warning, counted.
+        truncated_final = True
+        bad[-1] = False
+    bad_idx = np.flatnonzero(bad)
+    if bad_idx.size:
+        i = int(bad_idx[0])
+        got = 0 if blank[i] else int(fields_per_line[i])
+        raise InputFormatError(
+            path,
+            first_line_no + i,
+            f"expected {n_fields} fields ({', '.join(headers)}), found {got}",
+        )
+    n_lines = len(starts)
+    if truncated_final:
+        _note_truncated_final(report, path, first_line_no + n_lines - 1)
+        n_lines -= 1
+        if n_lines == 0:
+            raise InputFormatError(path, first_line_no, "no complete data rows after the header")
+        body = body[: int(ends[n_lines - 1])]
+    else:
+        body = body[: int(ends[-1])]
+
+    schema = _row_schema(headers, bool(ends_with_comma[:n_lines].any()))
+    names = list(schema)
+    try:
+        df = pl.read_csv(
+            io.BytesIO(body),
+            has_header=False,
+            new_columns=names,
+            schema=schema,
+            ignore_errors=True,
+            truncate_ragged_lines=True,
+            quote_char=None,
+        )
+    except pl.exceptions.PolarsError as exc:
+        raise InputFormatError(path, None, f"cannot parse rows ({exc})") from None
+    if "_trail" in df.columns:
+        df = df.drop("_trail")
+    if "Label" in df.columns:
+        df = df.with_columns(pl.col("Label").str.strip_chars())
+    numeric = [h for h in headers if h != "Label"]
+    nulls = df.select(pl.any_horizontal([pl.col(h).is_null() for h in numeric])).to_series()
+    if nulls.any():
+        i = int(np.flatnonzero(nulls.to_numpy())[0])
+        line_text = body[int(starts[i]) : int(ends[i])].decode("utf-8", "replace")
+        values = _fields(line_text)
+        problems = [
+            f"{h}={values[k]!r}"
+            for k, h in enumerate(headers)
+            if h in numeric and df[h][i] is None and k < len(values)
+        ]
+        kind = (
+            "integer" if any(h in _INT_COLUMNS for h in headers if df[h][i] is None) else "number"
+        )
+        raise InputFormatError(
+            path,
+            first_line_no + i,
+            f"non-numeric field(s) {', '.join(problems)} (expected a {kind})",
+        )
+    return df, body, n_lines
+
+
 def read_dot_csv(path: Path, imu_id: str | None = None) -> DotExport:
     """Parse one Movella DOT CSV export (plain or gzip).
 
@@ -489,109 +596,9 @@ def read_dot_csv(path: Path, imu_id: str | None = None) -> DotExport:
         df, body, n_lines, truncated_final = regular
         if truncated_final:
             _note_truncated_final(report, path, first_line_no + n_lines)
-        report.rows_read = n_lines + report.dropped_truncated_final
     else:
-        starts, ends = _line_bounds(body)
-        lengths = ends - starts
-        arr = np.frombuffer(body, dtype=np.uint8)
-        # Commas per line in one pass: the sum from a line's start to the next line's start
-        # (its newline is no comma; the starts strictly increase and lie inside the body).
-        comma = (arr == 44).view(np.uint8)
-        n_commas = (
-            np.add.reduceat(comma, starts, dtype=np.int64) if starts.size else np.zeros(0, np.int64)
-        )
-        # Content length without trailing ", " padding decides the field count.
-        blank = lengths == 0
-        # Trailing blank lines at the end are harmless; strip them.
-        nonblank = np.flatnonzero(~blank)
-        if nonblank.size == 0:
-            raise InputFormatError(path, first_line_no, "no data rows after the header")
-        last = int(nonblank[-1])
-        starts, ends, n_commas, blank = (
-            starts[: last + 1],
-            ends[: last + 1],
-            n_commas[: last + 1],
-            blank[: last + 1],
-        )
-
-        n_fields = len(headers)
-        ends_with_comma = np.zeros(len(starts), dtype=bool)
-        nz = ends > starts
-        tail = arr[np.maximum(ends - 1, 0)]
-        tail2 = arr[np.maximum(ends - 2, 0)]
-        ends_with_comma[nz] = (tail[nz] == 44) | ((tail[nz] == 32) & (tail2[nz] == 44))
-        fields_per_line = n_commas + 1 - ends_with_comma.astype(np.int64)
-        bad = blank | (fields_per_line != n_fields)
-        truncated_final = False
-        lost_tail = (
-            len(ends_with_comma) > 1 and ends_with_comma[:-1].all() and not ends_with_comma[-1]
-        )
-        if (bad[-1] or lost_tail) and fields_per_line[-1] <= n_fields:
-            # A cut-off final line: fewer fields, or missing the trailing separator
-            # every other line has. Dropped with a warning, counted.
-            truncated_final = True
-            bad[-1] = False
-        bad_idx = np.flatnonzero(bad)
-        if bad_idx.size:
-            i = int(bad_idx[0])
-            got = 0 if blank[i] else int(fields_per_line[i])
-            raise InputFormatError(
-                path,
-                first_line_no + i,
-                f"expected {n_fields} fields ({', '.join(headers)}), found {got}",
-            )
-        n_lines = len(starts)
-        if truncated_final:
-            _note_truncated_final(report, path, first_line_no + n_lines - 1)
-            n_lines -= 1
-            if n_lines == 0:
-                raise InputFormatError(
-                    path, first_line_no, "no complete data rows after the header"
-                )
-            body = body[: int(ends[n_lines - 1])]
-        else:
-            body = body[: int(ends[-1])]
-        report.rows_read = n_lines + report.dropped_truncated_final
-
-        schema = _row_schema(headers, bool(ends_with_comma[:n_lines].any()))
-        names = list(schema)
-        try:
-            df = pl.read_csv(
-                io.BytesIO(body),
-                has_header=False,
-                new_columns=names,
-                schema=schema,
-                ignore_errors=True,
-                truncate_ragged_lines=True,
-                quote_char=None,
-            )
-        except pl.exceptions.PolarsError as exc:
-            raise InputFormatError(path, None, f"cannot parse rows ({exc})") from None
-        if "_trail" in df.columns:
-            df = df.drop("_trail")
-        if "Label" in df.columns:
-            df = df.with_columns(pl.col("Label").str.strip_chars())
-        numeric = [h for h in headers if h != "Label"]
-        nulls = df.select(pl.any_horizontal([pl.col(h).is_null() for h in numeric])).to_series()
-        if nulls.any():
-            i = int(np.flatnonzero(nulls.to_numpy())[0])
-            line_text = body[int(starts[i]) : int(ends[i])].decode("utf-8", "replace")
-            values = _fields(line_text)
-            problems = [
-                f"{h}={values[k]!r}"
-                for k, h in enumerate(headers)
-                if h in numeric and df[h][i] is None and k < len(values)
-            ]
-            kind = (
-                "integer"
-                if any(h in _INT_COLUMNS for h in headers if df[h][i] is None)
-                else "number"
-            )
-            raise InputFormatError(
-                path,
-                first_line_no + i,
-                f"non-numeric field(s) {', '.join(problems)} (expected a {kind})",
-            )
+        df, body, n_lines = _parse_checked(body, headers, path, first_line_no, report)
+    report.rows_read = n_lines + report.dropped_truncated_final
     _check_finite(df, headers, body, first_line_no, path)
     stf = df["SampleTimeFine"].to_numpy()
     if (stf < 0).any() or (stf >= 1 << 32).any():
