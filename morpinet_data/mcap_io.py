@@ -3,11 +3,12 @@
 The writer takes whole channels at once (numpy log times plus pre-encoded JSON
 payloads), merges them into log-time order with a stable merge (ties keep channel
 order, so output is byte-identical for identical input), and packs chunks in bulk:
-the message records are framed column-wise (the 31-byte headers as one numpy
-structured array, joined to the payloads with one Arrow gather and one Arrow
-element-wise join, no Python object per message), the message indexes come from
-numpy arrays, and the chunks are compressed in threads (each on its own, so the
-bytes do not depend on the thread count). Every non-message record is written with the ``mcap`` package's
+each chunk's message records are framed column-wise when it is packed (its 31-byte
+headers as a numpy structured array, joined to its payloads with one Arrow gather
+and one Arrow element-wise join, no Python object per message; the process holds a
+few chunks' records, not the file's), the message indexes come from numpy arrays,
+and the chunks are framed and compressed in threads (each on its own, so the bytes
+do not depend on the thread count). Every non-message record is written with the ``mcap`` package's
 own record classes, so the file layout follows the reference implementation.
 Chunks are zstd-compressed with CRCs; the data section CRC and summary CRC are set.
 
@@ -43,7 +44,6 @@ from mcap.opcode import Opcode
 from mcap.reader import make_reader
 from mcap.records import (
     Channel,
-    Chunk,
     ChunkIndex,
     DataEnd,
     Footer,
@@ -95,6 +95,8 @@ PROFILE = ""
 _MAGIC = b"\x89MCAP0\r\n"
 _DEFAULT_CHUNK_BYTES = 1 << 20
 _COMPRESS_THREADS = 4  # at most; fewer where the process may use fewer cores
+_ZSTD = b"zstd"
+_CHUNK_RECORD_HEAD = struct.Struct("<BQQQQII")  # opcode, length, start, end, size, crc, len("zstd")
 
 
 def imu_topic(imu_id: str) -> str:
@@ -159,7 +161,8 @@ class PayloadArray(Sequence[bytes]):
         return value
 
     def __iter__(self) -> Iterator[bytes]:
-        return iter(self.array.to_pylist())
+        items: list[bytes] = self.array.to_pylist()
+        return iter(items)
 
     def __eq__(self, other: object) -> bool:
         if isinstance(other, Sequence) and not isinstance(other, (str, bytes)):
@@ -251,64 +254,119 @@ def _payload_array(payloads: Sequence[bytes]) -> pa.LargeBinaryArray:
     return binary_array(items)
 
 
-def _message_records(
-    channels: Sequence[ChannelStream],
-    order: npt.NDArray[np.int64],
-    times: npt.NDArray[np.int64],
-    chan_ids: npt.NDArray[np.int64],
-    seqs: npt.NDArray[np.int64],
-) -> tuple[pa.Buffer, npt.NDArray[np.int64], npt.NDArray[np.int64]]:
-    """Message records of all channels in ``order``, concatenated.
+class _Messages:
+    """Every message record of the file in write order, framed one chunk at a time.
 
-    Returns:
-        the record bytes (one buffer), the (N + 1,) byte offset of each record in
-        it, and the (N,) payload sizes in bytes, all in write order.
+    The payloads stay in their channels' Arrow arrays; a chunk's records are
+    gathered from them only when the chunk is packed (:meth:`body`), so the
+    process holds a chunk's worth of framed records, not the whole file's (fresh
+    memory is the dearest part of a write on the reference machine: the kernel
+    zeroes every new page).
+
+    Attributes:
+        order: (N,) the channel-order index of each message, in write order.
+        times, chan_ids, seqs: (N,) log time (ns), channel id (1-based) and
+            sequence number of each message, in channel order.
+        sizes: (N,) payload bytes of each message, in write order.
     """
-    n = order.size
-    if n == 0:
-        return pa.py_buffer(b""), np.zeros(1, np.int64), np.zeros(0, np.int64)
-    arrays = [_payload_array(ch.payloads) for ch in channels if len(ch.payloads)]
-    merged = pa.concat_arrays(arrays) if len(arrays) > 1 else arrays[0]
-    payloads = merged.take(from_numpy(order)) if (np.diff(order) != 1).any() else merged
-    p_off = np.frombuffer(payloads.buffers()[1], np.int64, n + 1, payloads.offset * 8)
-    sizes = np.diff(p_off)
-    head = np.empty(n, _MSG_HEADER_DTYPE)
-    head["op"] = int(Opcode.MESSAGE)
-    head["len"] = sizes + 22
-    head["ch"] = chan_ids[order]
-    head["seq"] = seqs[order]
-    head["log"] = times[order]
-    head["pub"] = head["log"]
-    heads = pa.FixedSizeBinaryArray.from_buffers(
-        pa.binary(_MSG_HEADER_DTYPE.itemsize), n, [None, pa.py_buffer(head.tobytes())]
-    ).cast(pa.large_binary())
-    joined = pc.binary_join_element_wise(heads, payloads, binary_array([b""])[0])
-    offsets = np.frombuffer(joined.buffers()[1], np.int64, n + 1, joined.offset * 8)
-    data = joined.buffers()[2]
-    return data, offsets - offsets[0], sizes
+
+    def __init__(
+        self,
+        channels: Sequence[ChannelStream],
+        order: npt.NDArray[np.int64],
+        times: npt.NDArray[np.int64],
+        chan_ids: npt.NDArray[np.int64],
+        seqs: npt.NDArray[np.int64],
+    ) -> None:
+        self.arrays = [_payload_array(ch.payloads) for ch in channels]
+        counts = np.array([len(a) for a in self.arrays], np.int64)
+        self.base: npt.NDArray[np.int64] = (
+            np.cumsum(counts) - counts
+        )  # channel-order index of each channel's first
+        self.order, self.times, self.chan_ids, self.seqs = order, times, chan_ids, seqs
+        sizes = [
+            np.diff(np.frombuffer(a.buffers()[1], np.int64, len(a) + 1, a.offset * 8)).astype(
+                np.int64, copy=False
+            )
+            for a in self.arrays
+            if len(a)
+        ]
+        self.sizes: npt.NDArray[np.int64] = (
+            np.concatenate(sizes)[order] if sizes else np.zeros(0, np.int64)
+        )
+
+    def body(self, a: int, b: int) -> pa.Buffer:
+        """The records of messages ``a:b`` (write order), concatenated: one chunk's body."""
+        idx = self.order[a:b]
+        ch = self.chan_ids[idx] - 1
+        local = idx - self.base[ch]
+        # A channel's messages in a chunk are one run of its array (its log times are
+        # sorted and the merge is stable): one slice per channel, then one gather.
+        pieces: list[pa.Array] = []
+        pos = np.empty(idx.size, np.int64)
+        start = 0
+        for c in np.unique(ch).tolist():
+            sel = ch == c
+            lo, hi = int(local[sel].min()), int(local[sel].max()) + 1
+            pieces.append(self.arrays[c].slice(lo, hi - lo))
+            pos[sel] = start + local[sel] - lo
+            start += hi - lo
+        payloads = pa.concat_arrays(pieces) if len(pieces) > 1 else pieces[0]
+        if pos.size != len(payloads) or (np.diff(pos) != 1).any() or pos[0] != 0:
+            payloads = payloads.take(from_numpy(pos))
+        head = np.empty(idx.size, _MSG_HEADER_DTYPE)
+        head["op"] = int(Opcode.MESSAGE)
+        head["len"] = self.sizes[a:b] + 22
+        head["ch"] = self.chan_ids[idx]
+        head["seq"] = self.seqs[idx]
+        head["log"] = self.times[idx]
+        head["pub"] = head["log"]
+        heads = pa.FixedSizeBinaryArray.from_buffers(
+            pa.binary(_MSG_HEADER_DTYPE.itemsize),
+            idx.size,
+            [None, pa.py_buffer(head.view(np.uint8))],
+        ).cast(pa.large_binary())
+        joined = pc.binary_join_element_wise(heads, payloads, binary_array([b""])[0])
+        off = np.frombuffer(joined.buffers()[1], np.int64, idx.size + 1, joined.offset * 8)
+        body: pa.Buffer = joined.buffers()[2].slice(int(off[0]), int(off[-1] - off[0]))
+        return body
 
 
-def _compress_chunks(bodies: Sequence[pa.Buffer]) -> list[tuple[bytes, int]]:
-    """zstd (level 1) and CRC32 of each chunk body, in threads (both release the GIL).
+def _packed_chunks(
+    messages: _Messages, starts: Sequence[int], ends: Sequence[int]
+) -> Iterator[tuple[bytes, int, int]]:
+    """(zstd frame, CRC32 and size of the body) of each chunk, in order, framed and
+    compressed in threads (Arrow's gather and join, zstd and crc32 release the GIL).
 
     Each chunk is compressed on its own, so the bytes do not depend on the number
     of threads: the output stays deterministic. Level 1 with a 4096-entry match
     table (``hash_log`` 12, level 1's is 14): on these JSON chunks 13-15% less CPU and
     0-1% smaller frames (the table stays in the L1/L2 cache); decoding is unaffected.
+    The threads run at most a few chunks ahead of the writer.
     """
     params = zstandard.ZstdCompressionParameters.from_level(1, hash_log=12)
 
-    def one(body: pa.Buffer) -> tuple[bytes, int]:
+    def one(ab: tuple[int, int]) -> tuple[bytes, int, int]:
+        body = messages.body(*ab)
         out: bytes = zstandard.ZstdCompressor(compression_params=params).compress(body)
-        return out, zlib.crc32(body)
+        return out, zlib.crc32(body), body.size
 
-    threads = min(len(bodies), usable_cpus(_COMPRESS_THREADS))
+    jobs = list(zip(starts, ends, strict=True))
+    threads = min(len(jobs), usable_cpus(_COMPRESS_THREADS))
     if threads <= 1:
-        return [one(b) for b in bodies]
+        yield from map(one, jobs)
+        return
+    from collections import deque
     from concurrent.futures import ThreadPoolExecutor
 
     with ThreadPoolExecutor(max_workers=threads) as pool:
-        return list(pool.map(one, bodies))
+        ahead: deque[Any] = deque()
+        for ab in jobs:
+            ahead.append(pool.submit(one, ab))
+            if len(ahead) > 2 * threads:
+                yield ahead.popleft().result()
+        while ahead:
+            yield ahead.popleft().result()
 
 
 def write_mcap(
@@ -398,10 +456,11 @@ def _write_stream(
     chan_ids = np.repeat(np.arange(1, len(channels) + 1, dtype=np.int64), counts)
     seqs = np.concatenate([np.arange(c, dtype=np.int64) for c in counts]) if channels else chan_ids
     order = np.argsort(times, kind="stable")
-    # Every message record (header + payload) of the file, in write order, in one
-    # Arrow buffer: one gather of the payloads and one element-wise join with the
-    # headers, built column-wise (no Python object per message).
-    records, rec_offsets, sizes = _message_records(channels, order, times, chan_ids, seqs)
+    # The message records, framed column-wise chunk by chunk (the 31-byte headers
+    # as a numpy structured array, joined to the payloads gathered from their
+    # channels' Arrow arrays: no Python object per message).
+    messages = _Messages(channels, order, times, chan_ids, seqs)
+    sizes = messages.sizes
     rec_len = sizes + 31  # 9-byte record prefix + 22 bytes of fixed fields
     # Chunk boundaries: start a new chunk whenever the running size passes chunk_bytes.
     chunk_no = (np.cumsum(rec_len) - rec_len) // max(chunk_bytes, 1)
@@ -410,13 +469,9 @@ def _write_stream(
     ends = np.concatenate([bounds, [total]]) if total else np.zeros(0, np.int64)
 
     chunk_indexes: list[ChunkIndex] = []
-    bodies = [
-        records.slice(int(rec_offsets[a]), int(rec_offsets[b] - rec_offsets[a]))
-        for a, b in zip(starts.tolist(), ends.tolist(), strict=True)
-    ]
-    packed = _compress_chunks(bodies)
-    for a, b, body, (compressed, body_crc) in zip(
-        starts.tolist(), ends.tolist(), bodies, packed, strict=True
+    packed = _packed_chunks(messages, starts.tolist(), ends.tolist())
+    for a, b, (compressed, body_crc, body_size) in zip(
+        starts.tolist(), ends.tolist(), packed, strict=True
     ):
         idx = order[a:b]
         t_chunk = times[idx]
@@ -424,19 +479,22 @@ def _write_stream(
         sz = sizes[a:b]
         offsets = np.cumsum(sz + 31) - (sz + 31)
         chunk_start = pos
+        # The Chunk record as the mcap package frames it (start, end, uncompressed
+        # size and CRC, compression, records), its zstd frame written as it is.
         emit(
-            _record(
-                rb,
-                Chunk(
-                    compression="zstd",
-                    data=compressed,
-                    message_start_time=int(t_chunk.min()),
-                    message_end_time=int(t_chunk.max()),
-                    uncompressed_crc=body_crc,
-                    uncompressed_size=body.size,
-                ),
+            _CHUNK_RECORD_HEAD.pack(
+                int(Opcode.CHUNK),
+                8 + 8 + 8 + 4 + 4 + len(_ZSTD) + 8 + len(compressed),
+                int(t_chunk.min()),
+                int(t_chunk.max()),
+                body_size,
+                body_crc,
+                len(_ZSTD),
             )
+            + _ZSTD
+            + struct.pack("<Q", len(compressed))
         )
+        emit(compressed)
         chunk_len = pos - chunk_start
         index_offsets: dict[int, int] = {}
         index_start = pos
@@ -461,7 +519,7 @@ def _write_stream(
                 message_index_length=pos - index_start,
                 compression="zstd",
                 compressed_size=len(compressed),
-                uncompressed_size=body.size,
+                uncompressed_size=body_size,
             )
         )
 

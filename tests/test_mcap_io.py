@@ -147,6 +147,40 @@ def test_write_is_deterministic_and_times_are_merged(tmp_path):
     assert order == [("/a", 0), ("/b", 5), ("/a", 10), ("/b", 10), ("/b", 15), ("/a", 20)]
 
 
+def test_small_chunks_hold_every_message_in_merged_order(tmp_path, export_g4):
+    """Chunks are framed one at a time from the channels' arrays: with chunks of a few
+    messages, channels interleaved (ties included) and one channel empty, the
+    reference reader (CRCs checked) gives every message once, in the stable merge."""
+    rows = export_g4.data.head(900)
+    payloads = list(json_payloads(rows))
+    t_us = rows["sample_time_fine_us"].to_numpy().astype(np.int64)
+    t_ns = (t_us - t_us[0]) * 1000
+    # Three channels of real rows, every third row each; the first two on the same
+    # log times (ties keep channel order), and a fourth channel with no messages.
+    times = [t_ns[0::3], t_ns[0::3], t_ns[2::3]]
+    chans = [ChannelStream(f"/imu/{k}", "s", b"{}", times[k], payloads[k::3]) for k in range(3)]
+    chans.append(ChannelStream("/empty", "s", b"{}", np.zeros(0, np.int64), []))
+    out = tmp_path / "small.mcap"
+    write_mcap(out, chans, chunk_bytes=700)
+    expected = sorted(
+        (
+            (int(c.log_time_ns[i]), k, i, c.payloads[i])
+            for k, c in enumerate(chans)
+            for i in range(len(c.payloads))
+        ),
+        key=lambda m: (m[0], m[1]),
+    )
+    with open(out, "rb") as f:
+        reader = make_reader(f, validate_crcs=True)
+        got = [
+            (m.log_time, c.topic, m.sequence, m.data)
+            for _, c, m in reader.iter_messages(log_time_order=False)
+        ]
+        chunks = reader.get_summary().statistics.chunk_count
+    assert got == [(t, f"/imu/{k}", i, p) for t, k, i, p in expected]
+    assert chunks > 100  # a few messages per chunk: the chunk framing is what is tested
+
+
 def test_json_payloads_round_trip_floats_exactly():
     rng = np.random.default_rng(1)
     x = np.concatenate(
