@@ -325,7 +325,7 @@ def unwrap_packet_counter(
     step = np.diff(pc)
     wide = 1 << 32
     if pc.max() < 1 << 16 and pc.min() >= 0:
-        dt = np.diff(np.asarray(device_time_us, np.int64))
+        dt = np.diff(np.asarray(device_time_us, np.int64)).astype(np.int64, copy=False)
         period = float(np.median(dt[dt > 0])) if (dt > 0).any() else 1.0
         expect = np.rint(dt / period)
         wraps = (step < -(1 << 15)) & (np.abs(step % (1 << 16) - expect) <= 1)

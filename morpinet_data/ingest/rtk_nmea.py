@@ -408,8 +408,10 @@ def _days_for(gga: pl.DataFrame, dated: pl.DataFrame) -> npt.NDArray[np.int64]:
     )
     midnight = joined["midnight_s"].to_numpy().astype(np.int64)
     dtod = joined["d_tod"].to_numpy() - joined["tod_s"].to_numpy()
-    midnight = midnight + np.where(dtod > 43200, 86400, 0) - np.where(dtod < -43200, 86400, 0)
-    return midnight
+    shift: npt.NDArray[np.int64] = np.where(dtod > 43200, 86400, 0) - np.where(
+        dtod < -43200, 86400, 0
+    )
+    return midnight + shift
 
 
 def _fmt_coord(
