@@ -29,6 +29,7 @@ from typing import TYPE_CHECKING, Any
 
 from morpinet_data.errors import MorpinetError
 from morpinet_data.layout import MODEL_CARD, ONNX, REPORT_MD, WEIGHTS, BuildLayout, slug
+from morpinet_data.memory import keep_freed_memory
 from morpinet_data.records import JSON, DatasetCard, JSONObject, Metrics, ModelCard, SyncReport
 
 if TYPE_CHECKING:
@@ -291,6 +292,7 @@ def ingest_sync(
     return ingest_sync_manifest(recs, out_dir, eng, one_done)
 
 
+@keep_freed_memory()
 def import_published(
     root: Path,
     recordings: Sequence[str],

@@ -32,9 +32,7 @@ the same).
 
 from __future__ import annotations
 
-import contextlib
 import csv
-import ctypes
 import functools
 import hashlib
 import io
@@ -43,7 +41,7 @@ import json
 import logging
 import operator
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -61,6 +59,7 @@ from morpinet_data.layout import (
     MODEL_CARD,
     WEIGHTS,
 )
+from morpinet_data.memory import keep_freed_memory
 from morpinet_data.records import Checkpoint, ModelCard
 
 if TYPE_CHECKING:
@@ -307,46 +306,6 @@ def deterministic_torch(threads: int) -> None:
     torch.set_num_threads(threads)
     torch.use_deterministic_algorithms(True)
     torch.utils.deterministic.fill_uninitialized_memory = False  # type: ignore[attr-defined]
-
-
-# glibc mallopt parameters and its defaults (malloc.h)
-_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
-_GLIBC_DEFAULT_THRESHOLD = 128 * 1024
-
-
-@contextlib.contextmanager
-def keep_freed_memory(limit_bytes: int = 1 << 30) -> Iterator[None]:
-    """While training, glibc's malloc keeps freed blocks up to ``limit_bytes`` for reuse.
-
-    A training step frees and allocates activations of 1-4 MiB each (batch 2048 x 512
-    float32). By default glibc maps such a block afresh (above its mmap threshold) or
-    trims the top of the heap back to the OS, so every step page-faults its
-    activations in again: ~15% of a step on the reference machine. The mmap and trim
-    thresholds are raised for the block and set back to glibc's defaults after it,
-    and the kept memory is returned (``malloc_trim``). The arithmetic, so the weights,
-    do not change. A no-op where the C library has no ``mallopt`` (not glibc).
-    """
-    try:
-        libc = ctypes.CDLL(None)
-        mallopt, malloc_trim = libc.mallopt, libc.malloc_trim
-    # Not glibc (TypeError: Windows, which has no CDLL(None)): nothing to tune.
-    except (OSError, AttributeError, TypeError):  # pragma: no cover
-        yield
-        return
-    # Blocks up to 32 MiB from the heap (glibc's largest mmap threshold on 64-bit systems;
-    # a step's activations are 4 MiB at most); the heap top kept up to limit_bytes.
-    trim = ctypes.c_int(min(limit_bytes, (1 << 31) - 1))  # mallopt takes an int
-    if not (
-        mallopt(_M_MMAP_THRESHOLD, ctypes.c_int(min(limit_bytes, 32 << 20)))
-        and mallopt(_M_TRIM_THRESHOLD, trim)
-    ):
-        log.debug("mallopt refused the thresholds: freed memory is not kept")
-    try:
-        yield
-    finally:
-        mallopt(_M_MMAP_THRESHOLD, ctypes.c_int(_GLIBC_DEFAULT_THRESHOLD))
-        mallopt(_M_TRIM_THRESHOLD, ctypes.c_int(_GLIBC_DEFAULT_THRESHOLD))
-        malloc_trim(ctypes.c_size_t(0))
 
 
 @keep_freed_memory()

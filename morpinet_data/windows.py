@@ -52,6 +52,7 @@ from morpinet_data.errors import InputFormatError, MorpinetError
 from morpinet_data.handoff import handoff_path, synced_for_windows
 from morpinet_data.ingest.published import SAMPLES_PER_EPOCH, load_published, synced_is_current
 from morpinet_data.layout import DATASET_CARD, BuildLayout
+from morpinet_data.memory import keep_freed_memory
 from morpinet_data.pipeline import CleaningConfig, Pipeline, Recording, WindowConfig
 from morpinet_data.records import DatasetCard
 
@@ -306,6 +307,7 @@ def _one_recording(args: _Job) -> dict[str, Any]:
     }
 
 
+@keep_freed_memory()
 def build_dataset(
     pipe: Pipeline,
     build: Path,
