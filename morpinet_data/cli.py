@@ -38,6 +38,11 @@ from morpinet_data.boundary import BoundaryGroup, guard
 # Before torch loads: OpenMP threads that wait sleep instead of spinning, so a
 # multi-threaded torch run does not steal the core its peer needs on a busy machine.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+# Before numpy loads: its OpenBLAS runs on one thread. Every numpy product here is a
+# dot of vectors or a small matrix; with more, OpenBLAS's idle threads spin after each
+# call (3% of the dataset build's CPU on 2 cores, beside its worker threads). The sums
+# are the same bits either way (the paper dataset.json is identical with 1, 2, 4, 8).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 PipelineArg = Annotated[
     Path, typer.Argument(help="A pipeline definition, e.g. pipelines/paper.yaml.")
