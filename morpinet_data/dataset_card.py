@@ -1,7 +1,8 @@
 """What a dataset folder tells other tools: features, rates, statistics, hashes, README.
 
 :func:`card_extras` adds to ``dataset.json`` (from the tables just written, and the
-files' hashes and sizes as they are on disk):
+files' hashes and sizes as they are on disk; the training statistics from
+:func:`train_statistics`):
 
 * ``features``: per Parquet column its dtype, shape, names and units;
 * ``rates``: IMU and RTK rates (Hz);
@@ -22,7 +23,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -41,6 +41,7 @@ __all__ = [
     "card_extras",
     "features",
     "readme_text",
+    "train_statistics",
     "window_columns",
     "write_readme",
 ]
@@ -119,58 +120,73 @@ def window_columns(table: pa.Table, split: str) -> WindowColumns:
     return dist, to_numpy(table.column("flags")), flat
 
 
+def train_statistics(columns: Sequence[WindowColumns], samples_per_window: int) -> JSONObject:
+    """``channels`` and ``dist_m`` of the card's ``stats``: the training split's clean windows.
+
+    ``columns``: :func:`window_columns` of the tables in the pipeline's order (those
+    without ``flags``, other splits', are skipped). Needs only the training split, so
+    :func:`morpinet_data.windows.build_dataset` starts it as soon as the last training
+    table is written, while the other splits are still imported and windowed.
+    """
+    n_ch = len(SYNCED_IMU_CHANNELS)
+    xs: list[npt.NDArray[np.float32]] = []
+    ds: list[npt.NDArray[np.float64]] = []
+    for dist, flags, flat in columns:
+        if flags is not None and flat is not None and dist.size:
+            clean = flags == 0
+            xs.append(flat.reshape(-1, n_ch, samples_per_window)[clean])
+            ds.append(dist[clean])
+    channels: JSONObject = {}
+    if xs:
+        x_all = np.concatenate(xs)
+        # Threads: the sorts run without the GIL; the summaries in channel order.
+        with ThreadPoolExecutor(max_workers=usable_cpus(4)) as pool:
+            summaries = pool.map(lambda c: _summary(x_all[:, c, :].ravel()), range(n_ch))
+            channels = dict(zip(SYNCED_IMU_CHANNELS, summaries, strict=True))
+    return {"channels": channels, "dist_m": _summary(np.concatenate(ds) if ds else np.zeros(0))}
+
+
 def card_extras(
     dataset_dir: Path,
     recordings: Sequence[JSONObject],
     samples_per_window: int,
     columns: Sequence[WindowColumns],
+    train: JSONObject | None = None,
 ) -> dict[str, JSON]:
     """``features``, ``rates``, ``stats`` and ``files`` of a dataset folder (see the module).
 
     ``columns``: :func:`window_columns` of each recording's table as it was written
-    to its Parquet file (in the order of ``recordings``).
+    to its Parquet file (in the order of ``recordings``). ``train``: what
+    :func:`train_statistics` gives for them, when the caller has it already.
     """
-    n_ch = len(SYNCED_IMU_CHANNELS)
+    if train is None:
+        train = train_statistics(columns, samples_per_window)
 
-    def one(
-        item: tuple[JSONObject, WindowColumns],
-    ) -> tuple[str, JSONObject, npt.NDArray[np.float64], Any, Any]:
-        r, (dist, flags, flat) = item
-        name, split = str(r["parquet"]), str(r["split"])
+    def one(item: tuple[JSONObject, WindowColumns]) -> tuple[str, JSONObject]:
+        r, (dist, _, _) = item
+        name = str(r["parquet"])
         path = Path(dataset_dir) / WINDOWS_DIR / name
         record: JSONObject = {
             "sha256": sha256_file(path),
             "size_bytes": path.stat().st_size,
             "rows": int(dist.size),
-            "split": split,
+            "split": str(r["split"]),
         }
-        x = d = None
-        if flags is not None and flat is not None and dist.size:  # the training split's
-            clean = flags == 0
-            x, d = flat.reshape(-1, n_ch, samples_per_window)[clean], dist[clean]
-        return f"{WINDOWS_DIR}/{name}", record, dist, x, d
+        return f"{WINDOWS_DIR}/{name}", record
 
-    # Threads (hashing and sorts run without the GIL), in the recordings' order: the
-    # same card for any thread count.
+    # Threads (hashing runs without the GIL), in the recordings' order: the same card
+    # for any thread count.
     with ThreadPoolExecutor(max_workers=usable_cpus(4)) as pool:
-        per_file = list(pool.map(one, zip(recordings, columns, strict=True)))
-        files: JSONObject = {key: rec for key, rec, _, _, _ in per_file}
-        dist_by_split: dict[str, list[npt.NDArray[np.float64]]] = {}
-        for r, (_, _, dist, _, _) in zip(recordings, per_file, strict=True):
-            dist_by_split.setdefault(str(r["split"]), []).append(dist)
-        train = [x for _, _, _, x, _ in per_file if x is not None]
-        train_dist = [d for _, _, _, x, d in per_file if x is not None]
-        channels: JSONObject = {}
-        if train:
-            x_all = np.concatenate(train)
-            summaries = pool.map(lambda c: _summary(x_all[:, c, :].ravel()), range(n_ch))
-            channels = dict(zip(SYNCED_IMU_CHANNELS, summaries, strict=True))
+        files: JSONObject = dict(pool.map(one, zip(recordings, columns, strict=True)))
+    dist_by_split: dict[str, list[npt.NDArray[np.float64]]] = {}
+    for r, (dist, _, _) in zip(recordings, columns, strict=True):
+        dist_by_split.setdefault(str(r["split"]), []).append(dist)
     stats: JSONObject = {
         "split": "train",
         "over": "clean windows (flags == 0), every IMU; a sample counts once per window",
         "quantile_levels": list(QUANTILE_LEVELS),
-        "channels": channels,
-        "dist_m": _summary(np.concatenate(train_dist) if train_dist else np.zeros(0)),
+        "channels": train["channels"],
+        "dist_m": train["dist_m"],
         "dist_m_by_split": {s: _summary(np.concatenate(v)) for s, v in dist_by_split.items()},
         "dist_m_by_split_over": "every row of the split (flags ignored)",
     }

@@ -32,7 +32,8 @@ import json
 import logging
 import os
 import shutil
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -47,14 +48,14 @@ from morpinet_data.arrow import from_numpy, repeat_string
 from morpinet_data.arrow import table as arrow_table
 from morpinet_data.atomic import atomic_output, check_output_paths
 from morpinet_data.contracts import SYNCED_IMU_CHANNELS, SyncedRecording
-from morpinet_data.dataset_card import card_extras, window_columns, write_readme
+from morpinet_data.dataset_card import card_extras, train_statistics, window_columns, write_readme
 from morpinet_data.errors import InputFormatError, MorpinetError
 from morpinet_data.handoff import handoff_path, synced_for_windows
 from morpinet_data.ingest.published import SAMPLES_PER_EPOCH, load_published, synced_is_current
 from morpinet_data.layout import DATASET_CARD, BuildLayout
 from morpinet_data.memory import keep_freed_memory
 from morpinet_data.pipeline import CleaningConfig, Pipeline, Recording, WindowConfig
-from morpinet_data.records import DatasetCard
+from morpinet_data.records import DatasetCard, JSONObject
 
 __all__ = [
     "CHANNELS",
@@ -307,6 +308,38 @@ def _one_recording(args: _Job) -> dict[str, Any]:
     }
 
 
+class _TrainStatistics:
+    """The card's training statistics (:func:`train_statistics`), started in a thread
+    as soon as the last training recording is windowed: their sorts run while the
+    other splits are still imported and windowed, not after every recording.
+
+    The tables are taken in the pipeline's order whatever order they come in, so
+    the statistics are those of one pass over the finished dataset, bit for bit.
+    """
+
+    def __init__(self, train: Sequence[str], order: Mapping[str, int], samples: int) -> None:
+        self.waiting = set(train)
+        self.order, self.samples = order, samples
+        self.columns: dict[str, Any] = {}
+        self.pool = ThreadPoolExecutor(max_workers=1)
+        self.future: Future[JSONObject] | None = None
+
+    def add(self, res: dict[str, Any]) -> None:
+        """One recording's result (any split), as it comes."""
+        if res["name"] not in self.waiting:
+            return
+        self.waiting.discard(res["name"])
+        self.columns[res["name"]] = res["_columns"]
+        if not self.waiting:
+            tables = [self.columns[n] for n in sorted(self.columns, key=self.order.__getitem__)]
+            self.future = self.pool.submit(train_statistics, tables, self.samples)
+
+    def result(self) -> JSONObject:
+        if self.future is None:  # no training split (or not every table came)
+            return train_statistics([], self.samples)
+        return self.future.result()
+
+
 @keep_freed_memory()
 def build_dataset(
     pipe: Pipeline,
@@ -382,19 +415,24 @@ def build_dataset(
     pooled = [j for j, h in zip(jobs_list, handed, strict=True) if not h]
     if jobs <= 1 or len(pooled) <= 1:
         local, pooled = jobs_list, []
+    order = {r.name: i for i, r in enumerate(recs)}
+    early = _TrainStatistics(
+        [r.name for r in recs if r.split == "train"], order, pipe.windows.samples
+    )
     try:
         if engine is not None:  # one task per recording
             done = (lambda res: progress(res["name"])) if progress else None
             results = engine.map(_one_recording, jobs_list, done)
+            for res in results:
+                early.add(res)
             local, pooled = [], []
         if local:
-            from concurrent.futures import ThreadPoolExecutor
-
             # Threads: reading the hand-off, hashing, windowing and the Parquet
             # writer run without the GIL, and a thread costs nothing to start.
             with ThreadPoolExecutor(max_workers=max(1, jobs)) as threads:
                 for res in threads.map(_one_recording, local):
                     results.append(res)
+                    early.add(res)
                     if progress:
                         progress(res["name"])
         if pooled:
@@ -405,16 +443,18 @@ def build_dataset(
             with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
                 for res in pool.map(_one_recording, pooled):
                     results.append(res)
+                    early.add(res)
                     if progress:
                         progress(res["name"])
-        order = {r.name: i for i, r in enumerate(recs)}
         results.sort(key=lambda r: order[r["name"]])
-        card = _typed_card(stage, pipe, results)
+        card = _typed_card(stage, pipe, results, early.result())
         card.write(stage / DATASET_CARD)
         write_readme(stage, card)
     except BaseException:
         shutil.rmtree(stage, ignore_errors=True)
         raise
+    finally:
+        early.pool.shutdown(cancel_futures=True)
     if out.exists():
         old = out.parent / f".{out.name}.old"
         shutil.rmtree(old, ignore_errors=True)
@@ -427,11 +467,15 @@ def build_dataset(
     return card
 
 
-def _typed_card(stage: Path, pipe: Pipeline, results: list[dict[str, Any]]) -> DatasetCard:
-    """The card with its features, rates, statistics and file hashes, as a typed record."""
+def _typed_card(
+    stage: Path, pipe: Pipeline, results: list[dict[str, Any]], train: JSONObject
+) -> DatasetCard:
+    """The card with its features, rates, statistics and file hashes, as a typed record.
+
+    ``train``: :func:`train_statistics` of the training split's tables."""
     doc = _dataset_card(pipe, results)
     columns = [r["_columns"] for r in results]
-    doc.update(card_extras(stage, doc["recordings"], pipe.windows.samples, columns))
+    doc.update(card_extras(stage, doc["recordings"], pipe.windows.samples, columns, train))
     return DatasetCard.from_dict(doc, "dataset.json")
 
 

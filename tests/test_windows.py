@@ -16,6 +16,7 @@ import pytest
 import yaml
 
 from morpinet_data.contracts import read_synced, write_published_mcap
+from morpinet_data.dataset_card import train_statistics, window_columns
 from morpinet_data.errors import InputFormatError
 from morpinet_data.ingest.published import load_published
 from morpinet_data.mcap_io import ChannelStream, read_mcap, write_mcap
@@ -26,6 +27,7 @@ from morpinet_data.windows import (
     FLAG_HEADING,
     FLAG_NEIGHBOUR,
     WINDOW_SCHEMA,
+    _TrainStatistics,
     build_dataset,
     load_split,
     recording_windows,
@@ -110,6 +112,32 @@ def test_cleaning_flags_follow_the_protocol(synced_dir):
     assert np.isnan(w.dheading_rad[0])
     d = np.diff(w.heading_rad)
     assert np.allclose(w.dheading_rad[1:], np.mod(d + np.pi, 2 * np.pi) - np.pi)
+
+
+def test_train_statistics_start_after_the_last_training_table(tmp_path, synced_dir, data_root):
+    """The card's training statistics start once every training recording has come,
+    in whatever order, and are those of the tables in the pipeline's order."""
+    recs = [{"name": n, "source": "published", "split": "train"} for n in ("d", "g", "h")]
+    recs.append({"name": "e", "source": "published", "split": "test"})
+    pipe = load_pipeline(_pipeline(tmp_path, recs), data_root)
+    card = build_dataset(pipe, synced_dir, tmp_path / "ds", jobs=2)
+    cols = {
+        n: window_columns(pq.read_table(tmp_path / "ds" / "windows" / f"{n}.parquet"), s)
+        for n, s in (("d", "train"), ("g", "train"), ("h", "train"), ("e", "test"))
+    }
+    early = _TrainStatistics(["d", "g", "h"], {"d": 0, "g": 1, "h": 2, "e": 3}, WIN.samples)
+    try:
+        for n in ("h", "e", "g"):  # the largest first, as the workers finish them
+            early.add({"name": n, "_columns": cols[n]})
+            assert early.future is None, n
+        early.add({"name": "d", "_columns": cols["d"]})
+        assert early.future is not None
+        got = early.result()
+    finally:
+        early.pool.shutdown()
+    assert got == train_statistics([cols["d"], cols["g"], cols["h"]], WIN.samples)
+    assert got["channels"] == card.stats["channels"] and got["dist_m"] == card.stats["dist_m"]
+    assert got["dist_m"]["count"] == card.splits["train"].rows_after  # clean rows of d, g, h
 
 
 def test_dataset_build_card_loader_and_determinism(tmp_path, synced_dir, data_root):
