@@ -129,20 +129,23 @@ def train_statistics(columns: Sequence[WindowColumns], samples_per_window: int) 
     table is written, while the other splits are still imported and windowed.
     """
     n_ch = len(SYNCED_IMU_CHANNELS)
-    xs: list[npt.NDArray[np.float32]] = []
-    ds: list[npt.NDArray[np.float64]] = []
-    for dist, flags, flat in columns:
-        if flags is not None and flat is not None and dist.size:
-            clean = flags == 0
-            xs.append(flat.reshape(-1, n_ch, samples_per_window)[clean])
-            ds.append(dist[clean])
+    train = [
+        (flat.reshape(-1, n_ch, samples_per_window), flags == 0, dist)
+        for dist, flags, flat in columns
+        if flags is not None and flat is not None and dist.size
+    ]
+
+    def channel(c: int) -> JSONObject:
+        # One channel's clean samples, recording after recording: ~1/6 of the split's
+        # samples in memory at a time, not a copy of them all.
+        return _summary(np.concatenate([x[clean, c, :].ravel() for x, clean, _ in train]))
+
     channels: JSONObject = {}
-    if xs:
-        x_all = np.concatenate(xs)
+    if train:
         # Threads: the sorts run without the GIL; the summaries in channel order.
         with ThreadPoolExecutor(max_workers=usable_cpus(4)) as pool:
-            summaries = pool.map(lambda c: _summary(x_all[:, c, :].ravel()), range(n_ch))
-            channels = dict(zip(SYNCED_IMU_CHANNELS, summaries, strict=True))
+            channels = dict(zip(SYNCED_IMU_CHANNELS, pool.map(channel, range(n_ch)), strict=True))
+    ds = [dist[clean] for _, clean, dist in train]
     return {"channels": channels, "dist_m": _summary(np.concatenate(ds) if ds else np.zeros(0))}
 
 
