@@ -331,12 +331,16 @@ class _TrainStatistics:
         self.waiting.discard(res["name"])
         self.columns[res["name"]] = res["_columns"]
         if not self.waiting:
-            tables = [self.columns[n] for n in sorted(self.columns, key=self.order.__getitem__)]
-            self.future = self.pool.submit(train_statistics, tables, self.samples)
+            self.future = self.pool.submit(train_statistics, self._tables(), self.samples)
+
+    def _tables(self) -> list[Any]:
+        return [self.columns[n] for n in sorted(self.columns, key=self.order.__getitem__)]
 
     def result(self) -> JSONObject:
-        if self.future is None:  # no training split (or not every table came)
-            return train_statistics([], self.samples)
+        """The statistics; computed here, from the tables that came, if they never started
+        (a pipeline without a training split)."""
+        if self.future is None:
+            return train_statistics(self._tables(), self.samples)
         return self.future.result()
 
 
