@@ -239,15 +239,15 @@ def _field(path: _Path) -> str:
     return out or "(top level)"
 
 
-def _positions(text: str) -> tuple[dict[_Path, Pos], list[str]]:
-    """1-based (line, col) of every value, and of every key (``("key", *path)``).
+def _positions(root: yaml.Node | None) -> tuple[dict[_Path, Pos], list[str]]:
+    """1-based (line, col) of every value, and of every key (``("key", *path)``), of
+    the composed document ``root``.
 
     Also returns the mapping keys given twice (YAML keeps the last silently), as
     problems.
     """
     pos: dict[_Path, Pos] = {}
     dups: list[str] = []
-    root = yaml.compose(text, Loader=yaml.SafeLoader)
 
     def walk(node: yaml.Node, path: _Path, depth: int) -> None:
         pos.setdefault(path, (node.start_mark.line + 1, node.start_mark.column + 1))
@@ -426,8 +426,15 @@ def read_yaml_document(path: Path) -> tuple[bytes, Any, dict[_Path, Pos], list[s
             [f"{line}:{col}: found byte 0x{raw_text[exc.start]:02x}, expected UTF-8 text"],
         ) from None
     try:
-        pos, dups = _positions(text)
-        doc = yaml.safe_load(text)
+        # Parsed once: the positions come from the composed nodes, the document is
+        # constructed from the same nodes (what yaml.safe_load does after composing).
+        loader = yaml.SafeLoader(text)
+        try:
+            root = loader.get_single_node()
+            pos, dups = _positions(root)
+            doc = loader.construct_document(root) if root is not None else None
+        finally:
+            loader.dispose()
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
         where = f"{mark.line + 1}:{mark.column + 1}: " if mark is not None else ""
