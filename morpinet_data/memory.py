@@ -35,7 +35,7 @@ def keep_freed_memory(limit_bytes: int = 1 << 30) -> Iterator[None]:
 
     Used by training (a step frees and allocates activations of 1-4 MiB: ~15% of a
     step) and the dataset build (Arrow, numpy and zstd buffers of a chunk or a
-    recording: about a third fewer page faults and 0.3-0.5 s less system time).
+    recording: about a third fewer page faults, up to 0.5 s less system time).
     """
     try:
         libc = ctypes.CDLL(None)
