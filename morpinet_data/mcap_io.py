@@ -95,8 +95,8 @@ PROFILE = ""
 _MAGIC = b"\x89MCAP0\r\n"
 _DEFAULT_CHUNK_BYTES = 1 << 20
 _COMPRESS_THREADS = 4  # at most; fewer where the process may use fewer cores
-_ZSTD = b"zstd"
-_CHUNK_RECORD_HEAD = struct.Struct("<BQQQQII")  # opcode, length, start, end, size, crc, len("zstd")
+_CHUNK_HEAD = struct.Struct("<BQQQQI")  # opcode, length, start, end, uncompressed size, crc
+_ZSTD_FIELD = struct.pack("<I", 4) + b"zstd"  # a Chunk record's compression string
 
 
 def imu_topic(imu_id: str) -> str:
@@ -280,9 +280,8 @@ class _Messages:
     ) -> None:
         self.arrays = [_payload_array(ch.payloads) for ch in channels]
         counts = np.array([len(a) for a in self.arrays], np.int64)
-        self.base: npt.NDArray[np.int64] = (
-            np.cumsum(counts) - counts
-        )  # channel-order index of each channel's first
+        # The channel-order index of each channel's first message.
+        self.base: npt.NDArray[np.int64] = np.cumsum(counts) - counts
         self.order, self.times, self.chan_ids, self.seqs = order, times, chan_ids, seqs
         sizes = [
             np.diff(np.frombuffer(a.buffers()[1], np.int64, len(a) + 1, a.offset * 8)).astype(
@@ -312,7 +311,7 @@ class _Messages:
             pos[sel] = start + local[sel] - lo
             start += hi - lo
         payloads = pa.concat_arrays(pieces) if len(pieces) > 1 else pieces[0]
-        if pos.size != len(payloads) or (np.diff(pos) != 1).any() or pos[0] != 0:
+        if not np.array_equal(pos, np.arange(len(payloads))):  # channels interleaved
             payloads = payloads.take(from_numpy(pos))
         head = np.empty(idx.size, _MSG_HEADER_DTYPE)
         head["op"] = int(Opcode.MESSAGE)
@@ -475,23 +474,19 @@ def _write_stream(
     ):
         idx = order[a:b]
         t_chunk = times[idx]
+        t_min, t_max = int(t_chunk.min()), int(t_chunk.max())
         c_chunk = chan_ids[idx]
         sz = sizes[a:b]
         offsets = np.cumsum(sz + 31) - (sz + 31)
         chunk_start = pos
         # The Chunk record as the mcap package frames it (start, end, uncompressed
         # size and CRC, compression, records), its zstd frame written as it is.
+        fields = _CHUNK_HEAD.size - 9 + len(_ZSTD_FIELD) + 8  # after the 9-byte prefix
         emit(
-            _CHUNK_RECORD_HEAD.pack(
-                int(Opcode.CHUNK),
-                8 + 8 + 8 + 4 + 4 + len(_ZSTD) + 8 + len(compressed),
-                int(t_chunk.min()),
-                int(t_chunk.max()),
-                body_size,
-                body_crc,
-                len(_ZSTD),
+            _CHUNK_HEAD.pack(
+                int(Opcode.CHUNK), fields + len(compressed), t_min, t_max, body_size, body_crc
             )
-            + _ZSTD
+            + _ZSTD_FIELD
             + struct.pack("<Q", len(compressed))
         )
         emit(compressed)
@@ -511,8 +506,8 @@ def _write_stream(
             )
         chunk_indexes.append(
             ChunkIndex(
-                message_start_time=int(t_chunk.min()),
-                message_end_time=int(t_chunk.max()),
+                message_start_time=t_min,
+                message_end_time=t_max,
                 chunk_start_offset=chunk_start,
                 chunk_length=chunk_len,
                 message_index_offsets=index_offsets,
@@ -690,7 +685,6 @@ def read_metadata(path: Path, name: str) -> dict[str, str]:
     return meta[name]
 
 
-_CHUNK_HEAD = struct.Struct("<BQQQQI")  # opcode, length, start, end, uncompressed size, crc
 _MSG_CHANNEL = struct.Struct("<H")  # a message record's channel id, after its 9-byte prefix
 _REC_HEAD = struct.Struct("<BQ")
 
