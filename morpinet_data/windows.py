@@ -32,7 +32,7 @@ import json
 import logging
 import os
 import shutil
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -313,28 +313,26 @@ class _TrainStatistics:
     as soon as the last training recording is windowed: their sorts run while the
     other splits are still imported and windowed, not after every recording.
 
-    The tables are taken in the pipeline's order whatever order they come in, so
-    the statistics are those of one pass over the finished dataset, bit for bit.
+    ``train``: the training recordings' names in the pipeline's order. The tables
+    are taken in that order whatever order they come in, so the statistics are
+    those of one pass over the finished dataset, bit for bit.
     """
 
-    def __init__(self, train: Sequence[str], order: Mapping[str, int], samples: int) -> None:
-        self.waiting = set(train)
-        self.order, self.samples = order, samples
+    def __init__(self, train: Sequence[str], samples: int) -> None:
+        self.train, self.samples = list(train), samples
         self.columns: dict[str, Any] = {}
         self.pool = ThreadPoolExecutor(max_workers=1)
         self.future: Future[JSONObject] | None = None
 
     def add(self, res: dict[str, Any]) -> None:
         """One recording's result (any split), as it comes."""
-        if res["name"] not in self.waiting:
-            return
-        self.waiting.discard(res["name"])
-        self.columns[res["name"]] = res["_columns"]
-        if not self.waiting:
-            self.future = self.pool.submit(train_statistics, self._tables(), self.samples)
+        if res["name"] in self.train:
+            self.columns[res["name"]] = res["_columns"]
+            if len(self.columns) == len(self.train):
+                self.future = self.pool.submit(train_statistics, self._tables(), self.samples)
 
     def _tables(self) -> list[Any]:
-        return [self.columns[n] for n in sorted(self.columns, key=self.order.__getitem__)]
+        return [self.columns[n] for n in self.train if n in self.columns]
 
     def result(self) -> JSONObject:
         """The statistics; computed here, from the tables that came, if they never started
@@ -419,16 +417,16 @@ def build_dataset(
     pooled = [j for j, h in zip(jobs_list, handed, strict=True) if not h]
     if jobs <= 1 or len(pooled) <= 1:
         local, pooled = jobs_list, []
-    order = {r.name: i for i, r in enumerate(recs)}
-    early = _TrainStatistics(
-        [r.name for r in recs if r.split == "train"], order, pipe.windows.samples
-    )
+    early = _TrainStatistics([r.name for r in recs if r.split == "train"], pipe.windows.samples)
+
+    def done(res: dict[str, Any]) -> None:  # each result as it comes, on any engine
+        early.add(res)
+        if progress:
+            progress(res["name"])
+
     try:
         if engine is not None:  # one task per recording
-            done = (lambda res: progress(res["name"])) if progress else None
             results = engine.map(_one_recording, jobs_list, done)
-            for res in results:
-                early.add(res)
             local, pooled = [], []
         if local:
             # Threads: reading the hand-off, hashing, windowing and the Parquet
@@ -436,9 +434,7 @@ def build_dataset(
             with ThreadPoolExecutor(max_workers=max(1, jobs)) as threads:
                 for res in threads.map(_one_recording, local):
                     results.append(res)
-                    early.add(res)
-                    if progress:
-                        progress(res["name"])
+                    done(res)
         if pooled:
             import multiprocessing
             from concurrent.futures import ProcessPoolExecutor
@@ -447,9 +443,8 @@ def build_dataset(
             with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
                 for res in pool.map(_one_recording, pooled):
                     results.append(res)
-                    early.add(res)
-                    if progress:
-                        progress(res["name"])
+                    done(res)
+        order = {r.name: i for i, r in enumerate(recs)}
         results.sort(key=lambda r: order[r["name"]])
         card = _typed_card(stage, pipe, results, early.result())
         card.write(stage / DATASET_CARD)

@@ -125,7 +125,7 @@ def test_train_statistics_start_after_the_last_training_table(tmp_path, synced_d
         n: window_columns(pq.read_table(tmp_path / "ds" / "windows" / f"{n}.parquet"), s)
         for n, s in (("d", "train"), ("g", "train"), ("h", "train"), ("e", "test"))
     }
-    early = _TrainStatistics(["d", "g", "h"], {"d": 0, "g": 1, "h": 2, "e": 3}, WIN.samples)
+    early = _TrainStatistics(["d", "g", "h"], WIN.samples)
     try:
         for n in ("h", "e", "g"):  # the largest first, as the workers finish them
             early.add({"name": n, "_columns": cols[n]})
