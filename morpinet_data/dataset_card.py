@@ -87,18 +87,23 @@ def features(samples_per_window: int) -> dict[str, JSONObject]:
 
 def _summary(x: npt.NDArray[np.floating]) -> JSONObject:
     """count, mean, std, min, max and the :data:`QUANTILE_LEVELS` quantiles (numpy's
-    default linear interpolation) of ``x``; one sort (fast for float32), float64 sums."""
+    default linear interpolation) of ``x``; float64 sums.
+
+    The quantiles need only the order statistics at their two neighbouring ranks
+    (and the extremes): one ``np.partition`` on those ranks, exact, instead of a full
+    sort (0.85 -> 0.5 s of CPU for the paper's training statistics)."""
     if x.size == 0:
         return {"count": 0}
-    v = np.sort(x)
-    pos = np.asarray(QUANTILE_LEVELS) * (v.size - 1)
+    n = x.size
+    pos = np.asarray(QUANTILE_LEVELS) * (n - 1)
     lo = np.floor(pos).astype(np.int64)
-    hi = np.minimum(lo + 1, v.size - 1)
+    hi = np.minimum(lo + 1, n - 1)
+    v = np.partition(x, np.unique(np.concatenate([lo, hi, [0, n - 1]])))
     q = v[lo].astype(np.float64) + (pos - lo) * (v[hi].astype(np.float64) - v[lo])
     return {
-        "count": int(v.size),
-        "mean": round(float(v.mean(dtype=np.float64)), 9),
-        "std": round(float(v.std(dtype=np.float64)), 9),
+        "count": int(n),
+        "mean": round(float(x.mean(dtype=np.float64)), 9),
+        "std": round(float(x.std(dtype=np.float64)), 9),
         "min": round(float(v[0]), 9),
         "max": round(float(v[-1]), 9),
         "quantiles": [round(float(val), 9) for val in q],
