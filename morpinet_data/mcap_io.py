@@ -36,7 +36,6 @@ import numpy as np
 import numpy.typing as npt
 import polars as pl
 import pyarrow as pa
-import pyarrow.compute as pc
 import zstandard
 from mcap.data_stream import RecordBuilder
 from mcap.exceptions import McapError
@@ -299,34 +298,41 @@ class _Messages:
         idx = self.order[a:b]
         ch = self.chan_ids[idx] - 1
         local = idx - self.base[ch]
+        n = idx.size
         # A channel's messages in a chunk are one run of its array (its log times are
-        # sorted and the merge is stable): one slice per channel, then one gather.
+        # sorted and the merge is stable): one slice per channel. The records are then
+        # one gather from [headers, slice, slice, ...]: header i, then its payload, for
+        # each message in order (each byte copied once; no concatenation or join).
         pieces: list[pa.Array] = []
-        pos = np.empty(idx.size, np.int64)
-        start = 0
+        gather = np.empty(2 * n, np.int64)
+        gather[0::2] = np.arange(n)
+        start = n  # the slices follow the n headers
         for c in np.unique(ch).tolist():
             sel = ch == c
             lo, hi = int(local[sel].min()), int(local[sel].max()) + 1
             pieces.append(self.arrays[c].slice(lo, hi - lo))
-            pos[sel] = start + local[sel] - lo
+            gather[1::2][sel] = start + local[sel] - lo
             start += hi - lo
-        payloads = pa.concat_arrays(pieces) if len(pieces) > 1 else pieces[0]
-        if not np.array_equal(pos, np.arange(len(payloads))):  # channels interleaved
-            payloads = payloads.take(from_numpy(pos))
-        head = np.empty(idx.size, _MSG_HEADER_DTYPE)
+        head = np.empty(n, _MSG_HEADER_DTYPE)
         head["op"] = int(Opcode.MESSAGE)
         head["len"] = self.sizes[a:b] + 22
         head["ch"] = self.chan_ids[idx]
         head["seq"] = self.seqs[idx]
         head["log"] = self.times[idx]
         head["pub"] = head["log"]
-        heads = pa.FixedSizeBinaryArray.from_buffers(
-            pa.binary(_MSG_HEADER_DTYPE.itemsize),
-            idx.size,
-            [None, pa.py_buffer(head.view(np.uint8))],
-        ).cast(pa.large_binary())
-        joined = pc.binary_join_element_wise(heads, payloads, binary_array([b""])[0])
-        off = np.frombuffer(joined.buffers()[1], np.int64, idx.size + 1, joined.offset * 8)
+        size = _MSG_HEADER_DTYPE.itemsize
+        heads = pa.LargeBinaryArray.from_buffers(
+            pa.large_binary(),
+            n,
+            [
+                None,
+                pa.py_buffer(np.arange(0, (n + 1) * size, size, dtype=np.int64)),
+                pa.py_buffer(head.view(np.uint8)),
+            ],
+        )
+        records = pa.chunked_array([heads, *pieces]).take(from_numpy(gather))
+        joined = records.combine_chunks() if records.num_chunks != 1 else records.chunk(0)
+        off = np.frombuffer(joined.buffers()[1], np.int64, 2 * n + 1, joined.offset * 8)
         body: pa.Buffer = joined.buffers()[2].slice(int(off[0]), int(off[-1] - off[0]))
         return body
 
