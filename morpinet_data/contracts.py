@@ -544,17 +544,23 @@ def published_arrays(traj: PublishedTrajectory) -> PublishedArrays:
     """Epoch times (ns) and, per IMU, (packet_counter, body values) of a published import.
 
     Time base: 0 ns at the first epoch, 100 ms per epoch. Accel copied, gyro
-    deg/s -> rad/s; ``packet_counter`` is the row of the source ``.npy``.
+    deg/s -> rad/s; ``packet_counter`` is the row of the source ``.npy``. The values
+    are column-major (each channel contiguous), the layout of the messages' columns
+    and of the hand-off: neither copies them again.
     """
     epoch_ns = np.arange(traj.ned_m.shape[0], dtype=np.int64) * RTK_PERIOD_NS
     imus = {
-        i: (
-            np.arange(a.shape[0], dtype=np.int64),
-            np.column_stack([a[:, :3], np.deg2rad(a[:, 3:])]),
-        )
-        for i, a in traj.imu.items()
+        i: (np.arange(a.shape[0], dtype=np.int64), _body_values(a)) for i, a in traj.imu.items()
     }
     return epoch_ns, imus
+
+
+def _body_values(a: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """(N, 6) published accel (m/s^2) and gyro (deg/s) -> accel and gyro (rad/s), column-major."""
+    out = np.empty(a.shape, np.float64, order="F")
+    out[:, :3] = a[:, :3]
+    np.deg2rad(a[:, 3:], out=out[:, 3:])
+    return out
 
 
 def write_published_mcap(
