@@ -200,8 +200,14 @@ def json_payloads(frame: pl.DataFrame, raw: Sequence[str] = ()) -> PayloadArray:
             parts.append(col)
         elif dtype.is_float() or dtype.is_integer():
             parts.append(col.cast(pl.Utf8).fill_null("null"))
-        elif dtype == pl.Boolean:
-            parts.append(pl.when(col).then(pl.lit("true")).otherwise(pl.lit("false")))
+        elif dtype == pl.Boolean:  # a null is null, as in the other columns (not false)
+            parts.append(
+                pl.when(col.is_null())
+                .then(pl.lit("null"))
+                .when(col)
+                .then(pl.lit("true"))
+                .otherwise(pl.lit("false"))
+            )
         elif dtype == pl.Utf8:
             parts.append(pl.lit(_json_strings(frame[name])))
         else:

@@ -194,6 +194,24 @@ def test_json_payloads_round_trip_floats_exactly():
         json_payloads(pl.DataFrame({"x": [1.0, float("nan")]}))
 
 
+def test_json_payloads_write_a_null_as_null_in_every_column_type():
+    """A null is JSON null whatever the column's type (a null boolean was once written false)."""
+    frame = pl.DataFrame(
+        {
+            "b": pl.Series([True, None, False], dtype=pl.Boolean),
+            "f": pl.Series([1.5, None, 2.0], dtype=pl.Float64),
+            "i": pl.Series([None, 1, 2], dtype=pl.Int64),
+            "s": pl.Series(["x", "y", None], dtype=pl.Utf8),
+        }
+    )
+    back = [json.loads(p) for p in json_payloads(frame)]
+    assert back == [
+        {"b": True, "f": 1.5, "i": None, "s": "x"},
+        {"b": None, "f": None, "i": 1, "s": "y"},
+        {"b": False, "f": 2.0, "i": 2, "s": None},
+    ]
+
+
 def test_json_payloads_write_strings_as_json_dumps_does(sample_dir):
     """The RTK log's own sentences, and strings that need escapes: json.dumps's bytes."""
     from morpinet_data.ingest.rtk import read_rtk_log
