@@ -4,9 +4,9 @@ The writer takes whole channels at once (numpy log times plus pre-encoded JSON
 payloads), merges them into log-time order with a stable merge (ties keep channel
 order, so output is byte-identical for identical input), and packs chunks in bulk:
 each chunk's message records are framed column-wise when it is packed (its 31-byte
-headers as a numpy structured array, joined to its payloads with one Arrow gather
-and one Arrow element-wise join, no Python object per message; the process holds a
-few chunks' records, not the file's), the message indexes come from numpy arrays,
+headers as a numpy structured array, interleaved with its payloads by one Arrow
+gather, no Python object per message; the process holds a few chunks' records, not
+the file's), the message indexes come from numpy arrays,
 and the chunks are framed and compressed in threads (each on its own, so the bytes
 do not depend on the thread count). Every non-message record is written with the ``mcap`` package's
 own record classes, so the file layout follows the reference implementation.
@@ -347,7 +347,7 @@ def _packed_chunks(
     messages: _Messages, starts: Sequence[int], ends: Sequence[int]
 ) -> Iterator[tuple[bytes, int, int]]:
     """(zstd frame, CRC32 and size of the body) of each chunk, in order, framed and
-    compressed in threads (Arrow's gather and join, zstd and crc32 release the GIL).
+    compressed in threads (Arrow's gather, zstd and crc32 release the GIL).
 
     Each chunk is compressed on its own, so the bytes do not depend on the number
     of threads: the output stays deterministic. Level 1 with a 4096-entry match
