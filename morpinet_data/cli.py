@@ -8,6 +8,7 @@ printed as one line ``error: ...`` with no traceback and no output file left beh
 
 from __future__ import annotations
 
+import gc
 import json
 import logging
 import os
@@ -760,8 +761,20 @@ def ingest_sync(
 
 
 def main() -> None:
-    """Console-script entry point."""
-    app()
+    """Console-script entry point.
+
+    The command ends in ``SystemExit`` (click's standalone mode): the process is about
+    to end, and what is left are the interpreter's and the libraries' objects (~70 k:
+    modules, functions, types). They are frozen (``gc.freeze``), so the collector's
+    passes over them while the interpreter shuts down are skipped: its exit 0.24 ->
+    0.06 s per CLI process (each make rule is one). atexit handlers, stream flushing
+    and the freeing of every object no cycle holds still run.
+    """
+    try:
+        app()
+    except SystemExit:
+        gc.freeze()
+        raise
 
 
 if __name__ == "__main__":
