@@ -198,16 +198,9 @@ def json_payloads(frame: pl.DataFrame, raw: Sequence[str] = ()) -> PayloadArray:
         col = pl.col(name)
         if name in raw:
             parts.append(col)
-        elif dtype.is_float() or dtype.is_integer():
+        elif dtype.is_float() or dtype.is_integer() or dtype == pl.Boolean:
+            # polars writes numbers shortest-round-trip and booleans as true / false
             parts.append(col.cast(pl.Utf8).fill_null("null"))
-        elif dtype == pl.Boolean:  # a null is null, as in the other columns (not false)
-            parts.append(
-                pl.when(col.is_null())
-                .then(pl.lit("null"))
-                .when(col)
-                .then(pl.lit("true"))
-                .otherwise(pl.lit("false"))
-            )
         elif dtype == pl.Utf8:
             parts.append(pl.lit(_json_strings(frame[name])))
         else:
