@@ -15,7 +15,16 @@ import numpy as np
 import numpy.typing as npt
 import pyarrow as pa
 
-__all__ = ["binary_array", "from_numpy", "repeat_string", "table", "to_numpy"]
+__all__ = [
+    "binary_array",
+    "binary_from_offsets",
+    "binary_offsets",
+    "binary_values",
+    "from_numpy",
+    "repeat_string",
+    "table",
+    "to_numpy",
+]
 
 _TYPES: dict[np.dtype[np.generic], pa.DataType] = {
     np.dtype(np.int8): pa.int8(),
@@ -68,9 +77,30 @@ def binary_array(items: Sequence[bytes | bytearray | memoryview]) -> pa.LargeBin
     """``items`` as one Arrow ``large_binary`` array (offsets and one joined buffer)."""
     offsets = np.zeros(len(items) + 1, np.int64)
     np.cumsum([len(p) for p in items], out=offsets[1:])
+    return binary_from_offsets(offsets, b"".join(items))
+
+
+def binary_from_offsets(offsets: npt.NDArray[np.int64], data: Any) -> pa.LargeBinaryArray:
+    """The ``large_binary`` array whose value ``i`` is ``data[offsets[i]:offsets[i + 1]]``
+    (``offsets``: N + 1 non-decreasing byte offsets; ``data``: any buffer; no copy)."""
     out: pa.LargeBinaryArray = pa.Array.from_buffers(
-        pa.large_binary(), len(items), [None, pa.py_buffer(offsets), pa.py_buffer(b"".join(items))]
+        pa.large_binary(),
+        len(offsets) - 1,
+        [None, pa.py_buffer(np.asarray(offsets, np.int64)), pa.py_buffer(data)],
     )
+    return out
+
+
+def binary_offsets(values: pa.LargeBinaryArray) -> npt.NDArray[np.int64]:
+    """The N + 1 byte offsets of a ``large_binary`` array's values (a view, its slice offset
+    applied)."""
+    return np.frombuffer(values.buffers()[1], np.int64, len(values) + 1, values.offset * 8)
+
+
+def binary_values(values: pa.LargeBinaryArray) -> pa.Buffer:
+    """The bytes of a ``large_binary`` array's values, one after another (a slice, no copy)."""
+    off = binary_offsets(values)
+    out: pa.Buffer = values.buffers()[2].slice(int(off[0]), int(off[-1] - off[0]))
     return out
 
 

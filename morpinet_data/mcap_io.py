@@ -55,7 +55,13 @@ from mcap.records import (
 )
 
 from morpinet_data import __version__
-from morpinet_data.arrow import binary_array, from_numpy
+from morpinet_data.arrow import (
+    binary_array,
+    binary_from_offsets,
+    binary_offsets,
+    binary_values,
+    from_numpy,
+)
 from morpinet_data.atomic import atomic_output  # re-exported: the writers' atomic file
 from morpinet_data.engine import usable_cpus
 from morpinet_data.errors import InputFormatError, MorpinetError
@@ -281,13 +287,7 @@ class _Messages:
         # The channel-order index of each channel's first message.
         self.base: npt.NDArray[np.int64] = np.cumsum(counts) - counts
         self.order, self.times, self.chan_ids, self.seqs = order, times, chan_ids, seqs
-        sizes = [
-            np.diff(np.frombuffer(a.buffers()[1], np.int64, len(a) + 1, a.offset * 8)).astype(
-                np.int64, copy=False
-            )
-            for a in self.arrays
-            if len(a)
-        ]
+        sizes = [np.diff(binary_offsets(a)) for a in self.arrays if len(a)]
         self.sizes: npt.NDArray[np.int64] = (
             np.concatenate(sizes)[order] if sizes else np.zeros(0, np.int64)
         )
@@ -320,20 +320,11 @@ class _Messages:
         head["log"] = self.times[idx]
         head["pub"] = head["log"]
         size = _MSG_HEADER_DTYPE.itemsize
-        heads = pa.LargeBinaryArray.from_buffers(
-            pa.large_binary(),
-            n,
-            [
-                None,
-                pa.py_buffer(np.arange(0, (n + 1) * size, size, dtype=np.int64)),
-                pa.py_buffer(head.view(np.uint8)),
-            ],
-        )
+        heads = binary_from_offsets(np.arange(0, (n + 1) * size, size), head.view(np.uint8))
         records = pa.chunked_array([heads, *pieces]).take(from_numpy(gather))
-        joined = records.combine_chunks() if records.num_chunks != 1 else records.chunk(0)
-        off = np.frombuffer(joined.buffers()[1], np.int64, 2 * n + 1, joined.offset * 8)
-        body: pa.Buffer = joined.buffers()[2].slice(int(off[0]), int(off[-1] - off[0]))
-        return body
+        return binary_values(
+            records.combine_chunks() if records.num_chunks != 1 else records.chunk(0)
+        )
 
 
 def _packed_chunks(
@@ -779,21 +770,15 @@ def _chunk_messages(
     marked[first] = 10
     # The chunk as an Arrow binary array of 2 N + 1 runs (gap, message, gap, ...):
     # each group's messages are one gather (memcpy per message), not a byte mask.
-    bounds = np.concatenate([[0], np.cumsum(lengths)])
-    runs = pa.LargeBinaryArray.from_buffers(
-        pa.large_binary(),
-        lengths.size,
-        [None, pa.py_buffer(bounds.astype(np.int64)), pa.py_buffer(marked)],
-    )
+    runs = binary_from_offsets(np.concatenate([[0], np.cumsum(lengths)]), marked)
     for g in groups:
         sel = np.isin(owner, list(g.channels))
         if not sel.any():
             continue
         picked = runs.take(from_numpy(2 * np.flatnonzero(sel) + 1))
-        p_off = np.frombuffer(picked.buffers()[1], np.int64, len(picked) + 1)
         g.times.append(times[sel])
         g.owners.append(owner[sel])
-        g.blobs.append(picked.buffers()[2][int(p_off[0]) : int(p_off[-1])].to_pybytes())
+        g.blobs.append(binary_values(picked).to_pybytes())
 
 
 # The fields of a message record before its publish time (packed, 23 bytes).
