@@ -20,7 +20,8 @@ used by ``batch_split`` instead (2 by default): each batch in that many fixed
 parts, each part's gradient on its own thread, summed in part order, so the
 weights depend on the number of parts, never on the number of cores or on timing
 (a busy or 1-core machine runs the parts one after the other: the same bits).
-``batch_split: 1`` is one backward over the whole batch.
+``batch_split: 1`` is one backward over the whole batch. Validation runs in fixed
+blocks of 2048 windows on the same threads (:func:`validation_errors`).
 
 With ``checkpoint_dir``, every epoch writes ``curve.csv`` (the curve so far) and
 ``checkpoint.pt`` (model, optimizer, scheduler, best state, curve and the torch RNG
@@ -63,6 +64,8 @@ from morpinet_data.memory import keep_freed_memory
 from morpinet_data.records import Checkpoint, ModelCard
 
 if TYPE_CHECKING:
+    from concurrent.futures import ThreadPoolExecutor
+
     import torch
 
     from morpinet_data.nav.dnet import DNet
@@ -296,6 +299,33 @@ def _split_indices(
     return np.flatnonzero(~val), np.flatnonzero(val)
 
 
+# Validation windows per block. A multiple of every power-of-two row grouping of a
+# BLAS kernel up to 2048 rows, so each window's product is computed as in one pass over
+# the whole split (measured bit for bit on the reference machine: the same curve).
+VAL_BLOCK_ROWS = 2048
+
+
+def validation_errors(
+    model: DNet,
+    x: torch.Tensor,
+    y: torch.Tensor,
+    pool: ThreadPoolExecutor | None = None,
+) -> torch.Tensor:
+    """``model(x) - y`` (m, (N,)) without gradients, in blocks of :data:`VAL_BLOCK_ROWS`
+    windows, on ``pool``'s threads when given, concatenated in order: the same values
+    for any number of threads. ``model`` must be in eval mode (no dropout)."""
+    import torch
+
+    def block(a: int) -> torch.Tensor:
+        with torch.no_grad():  # per thread: grad mode is thread-local
+            out: torch.Tensor = model(x[a : a + VAL_BLOCK_ROWS]).squeeze(1)
+            return out - y[a : a + VAL_BLOCK_ROWS]
+
+    starts = range(0, int(x.shape[0]), VAL_BLOCK_ROWS)
+    parts = list(pool.map(block, starts)) if pool is not None else [block(a) for a in starts]
+    return torch.cat(parts) if parts else torch.zeros(0)
+
+
 def deterministic_torch(threads: int) -> None:
     """Set torch up for reproducible CPU training: ``threads`` intra-op threads and
     deterministic algorithms, without their NaN-filling of every new tensor (each
@@ -336,7 +366,9 @@ def train_dnet(
     torch.manual_seed(cfg.seed)
     data = load_split(dataset_dir, "train")
     tr_idx, va_idx = _split_indices(int(data.x.shape[0]), data.recording, cfg)
-    x_tr, y_tr = data.x[tr_idx], data.dist_m[tr_idx]
+    # Batches are gathered from the loaded rows by their training index (no copy of
+    # the training split: the same batches).
+    tr_rows = torch.from_numpy(np.asarray(tr_idx, np.int64))
     x_va, y_va = data.x[va_idx], data.dist_m[va_idx]
     model = DNet()
     model.seed_dropout(cfg.seed)
@@ -346,7 +378,7 @@ def train_dnet(
     curve: list[dict[str, float]] = []
     best = (float("inf"), 0, {k: v.clone() for k, v in model.state_dict().items()})
     t0 = time.perf_counter()
-    n = int(x_tr.shape[0])
+    n = int(tr_rows.shape[0])
     start, spent = 0, 0.0
     ck_meta: dict[str, Any] = {}
     if checkpoint_dir is not None:
@@ -386,8 +418,10 @@ def train_dnet(
             for i in range(0, n, cfg.batch_size):
                 idx = perm[i : i + cfg.batch_size]
                 opt.zero_grad(set_to_none=True)
-                # index_select: the same rows as x_tr[idx], copied ~2.5x faster (no advanced indexing)
-                xb, yb = torch.index_select(x_tr, 0, idx), torch.index_select(y_tr, 0, idx)
+                # index_select: the same rows as x[rows], copied ~2.5x faster (no advanced indexing)
+                rows = torch.index_select(tr_rows, 0, idx)
+                xb = torch.index_select(data.x, 0, rows)
+                yb = torch.index_select(data.dist_m, 0, rows)
                 if parts is None:
                     loss = functional.l1_loss(model(xb).squeeze(1), yb)
                     loss.backward()  # type: ignore[no-untyped-call]
@@ -399,8 +433,7 @@ def train_dnet(
             train_loss = total / n
             sched.step(train_loss)
             model.eval()
-            with torch.no_grad():
-                err = model(x_va).squeeze(1) - y_va
+            err = validation_errors(model, x_va, y_va, parts.pool if parts else None)
             val_l1 = float(err.abs().mean())
             row = {
                 "epoch": epoch + 1,
@@ -439,8 +472,7 @@ def train_dnet(
     if 1 <= chosen <= len(curve):  # the selected weights' validation, as measured at that epoch
         val_l1, val_rmse = curve[chosen - 1]["val_l1_m"], curve[chosen - 1]["val_rmse_m"]
     else:  # no epoch improved on the initial weights (selected): validate those
-        with torch.no_grad():
-            err = model(x_va).squeeze(1) - y_va
+        err = validation_errors(model, x_va, y_va)
         val_l1, val_rmse = float(err.abs().mean()), float(err.pow(2).mean().sqrt())
     return TrainResult(
         model=model,

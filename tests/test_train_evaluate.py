@@ -265,3 +265,26 @@ def test_batch_parts_give_the_same_bits_on_one_core_or_two(tiny, tmp_path):
     assert one.curve[0]["train_l1_m"] == pytest.approx(two.curve[0]["train_l1_m"], rel=1e-4)
     with pytest.raises(ValueError, match="batch_split"):
         TrainConfig(batch_split=0)
+
+
+def test_validation_in_blocks_is_one_pass_on_any_number_of_threads(small, data_root):
+    """Validation errors in blocks of VAL_BLOCK_ROWS windows, on two threads or on one, are
+    the bits of one pass over all windows (the published weights on the small dataset's
+    training windows, more than one block)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from morpinet_data.train import VAL_BLOCK_ROWS, deterministic_torch, validation_errors
+    from morpinet_data.windows import load_split
+
+    _, build = small
+    data = load_split(build / "datasets" / "small", "train")
+    assert data.x.shape[0] > VAL_BLOCK_ROWS  # two blocks, the second a partial one
+    deterministic_torch(1)
+    model = load_state_dict_file(data_root / "weights" / "Dnet_weights.pth").eval()
+    with torch.no_grad():
+        one_pass = model(data.x).squeeze(1) - data.dist_m
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        threaded = validation_errors(model, data.x, data.dist_m, pool)
+    assert torch.equal(threaded, one_pass)
+    assert torch.equal(validation_errors(model, data.x, data.dist_m), one_pass)
+    assert validation_errors(model, data.x[:0], data.dist_m[:0]).shape == (0,)
