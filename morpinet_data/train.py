@@ -42,10 +42,10 @@ import json
 import logging
 import operator
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
 
@@ -71,6 +71,9 @@ if TYPE_CHECKING:
     from morpinet_data.nav.dnet import DNet
 
 __all__ = ["TrainConfig", "TrainResult", "train_dnet"]
+
+T = TypeVar("T")
+R = TypeVar("R")
 
 CURVE_COLUMNS = ("epoch", "train_l1_m", "val_l1_m", "val_rmse_m", "lr")
 
@@ -271,7 +274,7 @@ class _BatchParts:
         jobs = [
             (xb[a:b], yb[a:b], noise, rows, (a, b)) for a, b in itertools.pairwise(cuts) if b > a
         ]
-        done = list(self.pool.map(self._part, jobs)) if self.pool else [self._part(j) for j in jobs]
+        done = _in_order(self.pool, self._part, jobs)
         # Summed in part order (left to right), whatever thread finished first.
         for p, *grads in zip(self.params, *(g for _, g in done), strict=True):
             p.grad = functools.reduce(operator.add, grads)
@@ -321,9 +324,13 @@ def validation_errors(
             out: torch.Tensor = model(x[a : a + VAL_BLOCK_ROWS]).squeeze(1)
             return out - y[a : a + VAL_BLOCK_ROWS]
 
-    starts = range(0, int(x.shape[0]), VAL_BLOCK_ROWS)
-    parts = list(pool.map(block, starts)) if pool is not None else [block(a) for a in starts]
+    parts = _in_order(pool, block, range(0, int(x.shape[0]), VAL_BLOCK_ROWS))
     return torch.cat(parts) if parts else torch.zeros(0)
+
+
+def _in_order(pool: ThreadPoolExecutor | None, fn: Callable[[T], R], items: Iterable[T]) -> list[R]:
+    """``fn`` of each item, in the items' order: on ``pool``'s threads, or here without one."""
+    return list(pool.map(fn, items)) if pool is not None else [fn(i) for i in items]
 
 
 def deterministic_torch(threads: int) -> None:
