@@ -736,10 +736,11 @@ class SyncedRecording:
 
 
 def _open_contract(
-    path: Path, contract: str, what: str
+    path: Path, contract: str, what: str, check_data: bool = True
 ) -> tuple[McapContents, dict[str, str], list[str]]:
-    """Summary, ``recording`` record and IMU topics of an MCAP of the given contract."""
-    contents = read_mcap(path)
+    """Summary, ``recording`` record and IMU topics of an MCAP of the given contract
+    (``check_data``: as :func:`~morpinet_data.mcap_io.read_mcap`)."""
+    contents = read_mcap(path, check_data=check_data)
     rec = contents.metadata.get("recording", {})
     if rec.get("contract") != contract:
         raise InputFormatError(

@@ -140,7 +140,9 @@ def write_handoff(
         f.write(head.ljust(base, b" "))
         for piece in pieces:
             f.write(piece)
-    return _synced_from(mcap, _open_contract(mcap, "synced", "a synced MCAP"), arrays, quality)
+    # The MCAP was just written by this process: its data section needs no CRC pass.
+    contract = _open_contract(mcap, "synced", "a synced MCAP", check_data=False)
+    return _synced_from(mcap, contract, arrays, quality)
 
 
 def synced_for_windows(mcap: Path) -> tuple[SyncedRecording, str]:
@@ -185,13 +187,12 @@ def read_handoff(mcap: Path, mcap_sha256: str) -> SyncedRecording | None:
     per ``/rtk/ned`` epoch and the message counts the summary states.
 
     Raises:
-        InputFormatError: the MCAP itself is not a synced MCAP.
+        InputFormatError: a valid hand-off names an MCAP that is not a synced MCAP.
     """
     mcap = Path(mcap)
     path = handoff_path(mcap)
     if not path.is_file():
         return None
-    contents, rec, imu_topics = _open_contract(mcap, "synced", "a synced MCAP")
     try:
         with open(path, "rb") as f:  # into a bytearray: the arrays come out writable
             blob = bytearray(os.fstat(f.fileno()).st_size)
@@ -213,9 +214,12 @@ def read_handoff(mcap: Path, mcap_sha256: str) -> SyncedRecording | None:
             flat = np.frombuffer(blob, dtype, count, base + int(spec["offset"]))
             data[name] = flat.reshape(shape, order=spec["order"])
         quality = [str(q) for q in header["quality"]]
-        return _synced_from(mcap, (contents, rec, imu_topics), data, quality)
     except (OSError, ValueError, KeyError, TypeError, AttributeError):
         return None  # not a hand-off this reader can trust: read the MCAP instead
+    # The MCAP's bytes are the ones its writer hashed (mcap_sha256): its data section
+    # needs no CRC pass.
+    contract = _open_contract(mcap, "synced", "a synced MCAP", check_data=False)
+    return _synced_from(mcap, contract, data, quality)
 
 
 def _header_text(header: Mapping[str, Any]) -> bytes:

@@ -10,7 +10,8 @@ the file's), the message indexes come from numpy arrays,
 and the chunks are framed and compressed in threads (each on its own, so the bytes
 do not depend on the thread count). Every non-message record is written with the ``mcap`` package's
 own record classes, so the file layout follows the reference implementation.
-Chunks are zstd-compressed with CRCs; the data section CRC and summary CRC are set.
+Chunks are zstd-compressed with CRCs; the data section CRC and summary CRC are set,
+and :func:`read_mcap` checks both (the metadata has no CRC of its own).
 
 Writes are atomic: the file is written to a temporary sibling and renamed into
 place only when complete, so a failed run leaves nothing behind.
@@ -102,6 +103,8 @@ _DEFAULT_CHUNK_BYTES = 1 << 20
 _COMPRESS_THREADS = 4  # at most; fewer where the process may use fewer cores
 _CHUNK_HEAD = struct.Struct("<BQQQQI")  # opcode, length, start, end, uncompressed size, crc
 _ZSTD_FIELD = struct.pack("<I", 4) + b"zstd"  # a Chunk record's compression string
+_REC_HEAD = struct.Struct("<BQ")  # every record: opcode, length
+_MSG_CHANNEL = struct.Struct("<H")  # a message record's channel id, after its 9-byte prefix
 
 
 def imu_topic(imu_id: str) -> str:
@@ -633,8 +636,110 @@ def _open_reader(path: Path, f: io.BufferedReader) -> Any:
         raise InputFormatError(path, None, f"not a valid MCAP file ({detail})") from None
 
 
-def read_mcap(path: Path) -> McapContents:
-    """Read the summary and metadata records of an MCAP file (CRCs validated)."""
+_FOOTER_HEAD = struct.Struct("<BQQQI")  # opcode, length (20), summary start, offsets start, CRC
+_DATA_END_HEAD = struct.Struct("<BQI")  # opcode, length (4), data section CRC
+_INDEX_HEAD = struct.Struct("<BQHI")  # a Message Index: opcode, length, channel id, bytes of pairs
+_CRC_BLOCK = 1 << 22
+
+
+def _data_section_end(f: io.BufferedReader, size: int) -> tuple[int, int] | None:
+    """(offset of the DataEnd record, its data section CRC), located from the Footer's
+    summary start; None where that is not a DataEnd record of 4 bytes (no summary, or a
+    layout of another writer: nothing to check against)."""
+    if size < len(_MAGIC) + _FOOTER_HEAD.size:
+        return None
+    f.seek(size - len(_MAGIC) - _FOOTER_HEAD.size)
+    op, length, summary_start, _, _ = _FOOTER_HEAD.unpack(f.read(_FOOTER_HEAD.size))
+    end = summary_start - _DATA_END_HEAD.size
+    if op != Opcode.FOOTER or length != 20 or not len(_MAGIC) <= end <= size:
+        return None
+    f.seek(end)
+    head = f.read(_DATA_END_HEAD.size)
+    if len(head) != _DATA_END_HEAD.size:
+        return None
+    op, length, crc = _DATA_END_HEAD.unpack(head)
+    return (end, crc) if op == Opcode.DATA_END and length == 4 else None
+
+
+def _check_data_section(path: Path, f: io.BufferedReader, size: int) -> None:
+    """Every byte of the data section against the DataEnd record's CRC, when its writer
+    set one (the leading magic included, as the reference writer and stream reader take
+    it).
+
+    The metadata records, the header and the data section's schema and channel records
+    have no CRC of their own (chunks and the summary do): this is what catches a
+    changed byte in them. A mismatch that the chunks' message indexes alone explain
+    (the CRC holds with each rebuilt from its chunk's records, every chunk whole) is no
+    error: the reader checks what an index locates and walks the chunk where it does
+    not hold.
+
+    Raises:
+        InputFormatError: the data section does not match its CRC.
+    """
+    found = _data_section_end(f, size)
+    if found is None or found[1] == 0:  # 0: the writer computed no CRC
+        return
+    end, want = found
+    block = memoryview(bytearray(min(end, _CRC_BLOCK)))
+    f.seek(0)
+    crc, left = 0, end
+    while left:
+        n = f.readinto(block[: min(left, len(block))])
+        if not n:
+            break
+        crc, left = zlib.crc32(block[:n], crc), left - n
+    if crc == want or _indexes_explain(path, f, end, want):
+        return
+    raise InputFormatError(
+        path,
+        None,
+        "data section CRC mismatch: a record outside the chunks (metadata, header, schema "
+        "or channel) is damaged",
+    )
+
+
+def _indexes_explain(path: Path, f: io.BufferedReader, end: int, want: int) -> bool:
+    """Whether the data section's CRC is ``want`` with each Message Index record rebuilt
+    from the records of the chunk before it (each chunk decompressed and checked: a
+    damaged chunk raises its own error). False where the records cannot be walked."""
+    f.seek(0)
+    data = f.read(end)
+    crc, pos, body = zlib.crc32(data[: len(_MAGIC)]), len(_MAGIC), None
+    while pos < end:
+        if pos + _REC_HEAD.size > end:
+            return False
+        op, length = _REC_HEAD.unpack_from(data, pos)
+        stop = pos + _REC_HEAD.size + length
+        if stop > end:
+            return False
+        rec = data[pos:stop]
+        if op == Opcode.CHUNK:
+            body = _chunk_body(path, rec, pos)
+        elif op == Opcode.MESSAGE_INDEX and body is not None and length >= 6:
+            rec = _message_index(body, _MSG_CHANNEL.unpack_from(rec, _REC_HEAD.size)[0])
+        crc, pos = zlib.crc32(rec, crc), stop
+    return crc == want
+
+
+def _message_index(body: bytes, channel: int) -> bytes:
+    """The Message Index record of ``channel`` for the chunk records ``body``: (log time,
+    offset) of each of its messages, in record order."""
+    offs = _walk_offsets(body, [channel])[channel]
+    arr = np.frombuffer(body, np.uint8)
+    pairs = np.empty((offs.size, 2), "<u8")
+    pairs[:, 0] = arr[(offs + 15)[:, None] + np.arange(8)].copy().view("<u8").ravel()
+    pairs[:, 1] = offs
+    blob = pairs.tobytes()
+    return _INDEX_HEAD.pack(int(Opcode.MESSAGE_INDEX), 6 + len(blob), channel, len(blob)) + blob
+
+
+def read_mcap(path: Path, check_data: bool = True) -> McapContents:
+    """Read the summary and metadata records of an MCAP file (CRCs validated).
+
+    ``check_data``: also check the data section against its CRC
+    (:func:`_check_data_section`: a pass over the file); False only where the caller
+    knows the bytes (it wrote them, or matched their sha256 to what their writer hashed).
+    """
     path = Path(path)
     try:
         with open(path, "rb") as f:
@@ -643,7 +748,9 @@ def read_mcap(path: Path) -> McapContents:
                 summary = reader.get_summary()
                 header = reader.get_header()
                 meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
-            except (McapError, struct.error, ValueError) as exc:
+                if check_data and summary is not None:
+                    _check_data_section(path, f, os.fstat(f.fileno()).st_size)
+            except (McapError, struct.error, ValueError, zstandard.ZstdError) as exc:
                 raise InputFormatError(path, None, f"corrupt MCAP ({exc})") from None
     except OSError as exc:
         raise MorpinetError(f"{path}: cannot read ({exc.strerror})") from None
@@ -681,10 +788,6 @@ def read_metadata(path: Path, name: str) -> dict[str, str]:
     return meta[name]
 
 
-_MSG_CHANNEL = struct.Struct("<H")  # a message record's channel id, after its 9-byte prefix
-_REC_HEAD = struct.Struct("<BQ")
-
-
 @dataclass
 class _Group:
     """Channels whose payloads share one layout: gathered and parsed together."""
@@ -693,6 +796,48 @@ class _Group:
     times: list[npt.NDArray[np.int64]] = field(default_factory=list)
     owners: list[npt.NDArray[np.int64]] = field(default_factory=list)
     blobs: list[bytes] = field(default_factory=list)
+
+
+def _chunk_body(path: Path, rec: bytes, offset: int) -> bytes:
+    """The records of the Chunk record ``rec`` (at byte ``offset`` of the file),
+    decompressed, their size and CRC checked.
+
+    Raises:
+        InputFormatError: no chunk there, or one whose records do not hold.
+    """
+    op, _, _, _, usize, crc = _CHUNK_HEAD.unpack_from(rec, 0)
+    if op != Opcode.CHUNK:
+        raise InputFormatError(path, None, f"no chunk at offset {offset}")
+    pos = _CHUNK_HEAD.size
+    (clen,) = struct.unpack_from("<I", rec, pos)
+    compression = rec[pos + 4 : pos + 4 + clen].decode()
+    pos += 4 + clen
+    (dlen,) = struct.unpack_from("<Q", rec, pos)
+    data = rec[pos + 8 : pos + 8 + dlen]
+    if compression == "zstd" and zstandard.frame_content_size(data) >= 0:
+        buf = zstandard.ZstdDecompressor().decompress(data, max_output_size=usize)
+    elif compression == "zstd":  # no size in the frame: grown as it decodes, not usize
+        buf = zstandard.ZstdDecompressor().decompressobj().decompress(data)
+    elif compression == "":
+        buf = data
+    else:
+        import lz4.frame  # optional: only for files written by other tools
+
+        try:
+            buf = lz4.frame.decompress(data)
+        except RuntimeError as exc:  # the lz4 binding's error for a damaged frame
+            raise InputFormatError(
+                path, None, f"chunk at offset {offset}: not a whole {compression} frame ({exc})"
+            ) from None
+    if len(buf) != usize:
+        raise InputFormatError(
+            path,
+            None,
+            f"chunk at offset {offset}: {len(buf)} bytes of records, its header says {usize}",
+        )
+    if crc and zlib.crc32(buf) != crc:
+        raise InputFormatError(path, None, f"chunk at offset {offset}: CRC mismatch")
+    return buf
 
 
 def _chunk_messages(
@@ -711,37 +856,7 @@ def _chunk_messages(
             path, None, f"chunk at offset {index.chunk_start_offset}: past the end of the file"
         )
     f.seek(index.chunk_start_offset)
-    rec = f.read(index.chunk_length)
-    op, _, _, _, usize, crc = _CHUNK_HEAD.unpack_from(rec, 0)
-    if op != Opcode.CHUNK:
-        raise InputFormatError(path, None, f"no chunk at offset {index.chunk_start_offset}")
-    pos = _CHUNK_HEAD.size
-    (clen,) = struct.unpack_from("<I", rec, pos)
-    compression = rec[pos + 4 : pos + 4 + clen].decode()
-    pos += 4 + clen
-    (dlen,) = struct.unpack_from("<Q", rec, pos)
-    data = rec[pos + 8 : pos + 8 + dlen]
-    if compression == "zstd" and zstandard.frame_content_size(data) >= 0:
-        buf = zstandard.ZstdDecompressor().decompress(data, max_output_size=usize)
-    elif compression == "zstd":  # no size in the frame: grown as it decodes, not usize
-        buf = zstandard.ZstdDecompressor().decompressobj().decompress(data)
-    elif compression == "":
-        buf = data
-    else:
-        import lz4.frame  # optional: only for files written by other tools
-
-        buf = lz4.frame.decompress(data)
-    if len(buf) != usize:
-        raise InputFormatError(
-            path,
-            None,
-            f"chunk at offset {index.chunk_start_offset}: {len(buf)} bytes of records, "
-            f"its header says {usize}",
-        )
-    if crc and zlib.crc32(buf) != crc:
-        raise InputFormatError(
-            path, None, f"chunk at offset {index.chunk_start_offset}: CRC mismatch"
-        )
+    buf = _chunk_body(path, f.read(index.chunk_length), index.chunk_start_offset)
     wanted = set().union(*(g.channels for g in groups))
     arr = np.frombuffer(buf, dtype=np.uint8)
     # The message indexes lie outside the chunk (its CRC does not cover them): what

@@ -10,7 +10,9 @@ import jsonschema
 import numpy as np
 import polars as pl
 import pytest
+from mcap.opcode import Opcode
 from mcap.reader import NonSeekingReader, make_reader
+from mcap.stream_reader import CRCValidationError
 
 from morpinet_data.contracts import (
     SCHEMA_DIR,
@@ -334,4 +336,96 @@ def test_corrupt_records_in_a_chunk_without_crc_are_one_error(tmp_path):
     data[records_at + 1 : records_at + 9] = (2**40).to_bytes(8, "little")
     p.write_bytes(bytes(data))
     with pytest.raises(InputFormatError, match=rf"crc0\.mcap.*chunk at offset {start}"):
+        read_topic_frame(p, "/a")
+
+
+def _data_records(data: bytes) -> list[tuple[int, int, int]]:
+    """(opcode, file offset, length) of each record of the data section, up to DataEnd."""
+    out, pos = [], 8
+    while True:
+        op, length = data[pos], int.from_bytes(data[pos + 1 : pos + 9], "little")
+        out.append((op, pos, length))
+        if op == Opcode.DATA_END:
+            return out
+        pos += 9 + length
+
+
+def _replaced_in_metadata(data: bytes, old: bytes, new: bytes) -> bytes:
+    """``data`` with ``old`` replaced by ``new`` (same length) inside its first Metadata record."""
+    _, pos, length = next(r for r in _data_records(data) if r[0] == Opcode.METADATA)
+    at = data.index(old, pos, pos + 9 + length)
+    return data[:at] + new + data[at + len(old) :]
+
+
+def test_a_changed_metadata_byte_is_refused(raw_mcap, tmp_path):
+    """Metadata records have no CRC of their own; the data section's CRC (DataEnd) is what
+    catches a changed byte in one. Read without that check, the raw gyro unit would
+    come back changed as if written; with it, one error naming the file, as the
+    reference stream reader refuses the same file."""
+    bad = tmp_path / "units.mcap"
+    bad.write_bytes(
+        _replaced_in_metadata(raw_mcap.read_bytes(), b'"gyro": "deg/s"', b'"gyro": "rad/s"')
+    )
+    units = json.loads(read_mcap(bad, check_data=False).metadata["recording"]["units"])
+    assert units["gyro"] == "rad/s"  # what would pass silently
+    with pytest.raises(InputFormatError, match=r"units\.mcap: data section CRC mismatch"):
+        read_mcap(bad)
+    with open(bad, "rb") as f, pytest.raises(CRCValidationError):
+        for _ in NonSeekingReader(f, validate_crcs=True).iter_messages():
+            pass
+    assert json.loads(read_mcap(raw_mcap).metadata["recording"]["units"])["gyro"] == "deg/s"
+
+
+def test_a_damaged_message_index_alone_is_read_through_but_not_with_more(raw_mcap, tmp_path):
+    """A damaged message index breaks the data section's CRC too, but rebuilt from its
+    chunk's records the CRC holds: the file is read (the reader checks what an index
+    locates). The same damage plus one changed metadata byte is refused."""
+    data = raw_mcap.read_bytes()
+    _, pos, _ = next(r for r in _data_records(data) if r[0] == Opcode.MESSAGE_INDEX)
+    start = pos + 9 + 6 + 8  # past the prefix, channel id and byte count, and a log time
+    index_hit = data[:start] + b"\xff" * 8 + data[start + 8 :]
+    (tmp_path / "index.mcap").write_bytes(index_hit)
+    assert read_mcap(tmp_path / "index.mcap").metadata == read_mcap(raw_mcap).metadata
+    both = _replaced_in_metadata(index_hit, b'"gyro": "deg/s"', b'"gyro": "rad/s"')
+    (tmp_path / "both.mcap").write_bytes(both)
+    with pytest.raises(InputFormatError, match=r"both\.mcap: data section CRC mismatch"):
+        read_mcap(tmp_path / "both.mcap")
+
+
+def test_the_data_section_crc_is_taken_as_the_reference_writer_takes_it(tmp_path):
+    """The reference writer's data section CRC (``enable_data_crcs``) holds for this
+    reader, and a changed byte of its Header record (the library string) is refused; a CRC of 0
+    (none computed, that writer's default) leaves nothing to check."""
+    p = _reference_mcap(tmp_path / "crc.mcap", 30, ["/a"], enable_data_crcs=True)
+    data = p.read_bytes()
+    _, end, _ = _data_records(data)[-1]
+    assert data[end + 9 : end + 13] != bytes(4)
+    assert read_mcap(p).topics["/a"][2] == 30
+    _, at, length = _data_records(data)[0]  # the Header: its last byte is the library's
+    at += 9 + length - 1
+    bad = tmp_path / "header.mcap"
+    bad.write_bytes(data[:at] + bytes([data[at] ^ 1]) + data[at + 1 :])
+    with pytest.raises(InputFormatError, match=r"header\.mcap: data section CRC mismatch"):
+        read_mcap(bad)
+    q = _reference_mcap(tmp_path / "nocrc.mcap", 30, ["/a"])
+    data = q.read_bytes()
+    _, end, _ = _data_records(data)[-1]
+    assert data[end + 9 : end + 13] == bytes(4)
+    assert read_mcap(q).topics["/a"][2] == 30
+
+
+def test_a_damaged_lz4_chunk_is_one_error(tmp_path):
+    """Chunks of other writers may be lz4-compressed: a damaged frame is one error naming
+    the file and the chunk (the lz4 binding raises a bare RuntimeError)."""
+    from mcap.writer import CompressionType
+
+    p = _reference_mcap(tmp_path / "lz4.mcap", 40, ["/a"], compression=CompressionType.LZ4)
+    assert read_topic_frame(p, "/a").height == 40
+    with open(p, "rb") as f:
+        chunk = make_reader(f).get_summary().chunk_indexes[0]
+    data = bytearray(p.read_bytes())
+    frame_at = chunk.chunk_start_offset + chunk.chunk_length - chunk.compressed_size
+    data[frame_at + 4] ^= 0xFF  # the frame descriptor's flags, after its magic
+    p.write_bytes(bytes(data))
+    with pytest.raises(InputFormatError, match=r"lz4\.mcap.*chunk at offset.*lz4 frame"):
         read_topic_frame(p, "/a")

@@ -201,6 +201,16 @@ def _corrupt_record(src: Path, dst: Path, opcode: int, value: int = 0xFF) -> Pat
     return dst
 
 
+def _metadata_changed(src: Path, dst: Path, old: bytes, new: bytes) -> Path:
+    """``src`` with ``old`` replaced by ``new`` (the same length) inside its first Metadata
+    record: a well-formed record whose value changed (no CRC of its own covers it)."""
+    b = src.read_bytes()
+    _op, pos, ln = next(r for r in _mcap_records(b) if r[0] == 0x0C)
+    at = b.index(old, pos, pos + 9 + ln)
+    dst.write_bytes(b[:at] + new + b[at + len(old) :])
+    return dst
+
+
 def _foreign_raw_mcap(c: Ctx, drop: str) -> Path:
     """The raw MCAP rewritten by the reference writer with field ``drop`` removed from
     every IMU message (a file from another tool that claims the raw contract)."""
@@ -541,6 +551,12 @@ def _(c: Ctx) -> Case:
 def _(c: Ctx) -> Case:
     p = _corrupt_record(c.real.raw_mcap, c.d / "g.mcap", 0x0B, 0x01)
     return Case(["sync", p, "--out", c.d / "s.mcap"], ["g.mcap"])
+
+
+@case("sync", "raw mcap metadata value changed")
+def _(c: Ctx) -> Case:
+    p = _metadata_changed(c.real.raw_mcap, c.d / "g.mcap", b'"gyro": "deg/s"', b'"gyro": "rad/s"')
+    return Case(["sync", p, "--out", c.d / "s.mcap"], ["g.mcap", "data section CRC mismatch"])
 
 
 @case("sync", "raw mcap footer cut")
@@ -993,6 +1009,20 @@ def _(c: Ctx) -> Case:
     return Case(["windows", p, "--data", c.real.data_root, "--build", b], ["morpi_train_k.mcap"])
 
 
+@case("windows", "synced mcap metadata value changed")
+def _(c: Ctx) -> Case:
+    """Its hand-off no longer names its hash: the MCAP is read, and its CRC refuses it."""
+    p = _mini(c)
+    b = _mini_build(c)
+    shutil.rmtree(b / "datasets")
+    mc = b / "mcap" / "synced" / "published" / "morpi_train_k.mcap"
+    _metadata_changed(mc, mc, b'"accel": "m/s^2"', b'"accel": "m/s^3"')
+    return Case(
+        ["windows", p, "--data", c.real.data_root, "--build", b],
+        ["morpi_train_k.mcap", "data section CRC mismatch"],
+    )
+
+
 @case("windows", "synced mcap is a raw one")
 def _(c: Ctx) -> Case:
     p = _mini(c)
@@ -1304,6 +1334,12 @@ def _(c: Ctx) -> Case:
     return Case(
         ["inspect", _corrupt_record(c.real.raw_mcap, c.d / "x.mcap", 0x08, 0x7F)], ["x.mcap"]
     )
+
+
+@case("inspect", "metadata value changed")
+def _(c: Ctx) -> Case:
+    p = _metadata_changed(c.real.raw_mcap, c.d / "x.mcap", b'"gyro": "deg/s"', b'"gyro": "rad/s"')
+    return Case(["inspect", p], ["x.mcap", "data section CRC mismatch"])
 
 
 @case("inspect", "a csv file")

@@ -16,12 +16,14 @@ with ``--hypothesis-show-statistics``).
 
 from __future__ import annotations
 
+import dataclasses
 import gzip
 import os
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -233,6 +235,65 @@ def test_synced_mcap_reader(small: dict[str, Path], tmp_path: Path, ops: list[An
         pytest.skip("public MoRPINet dataset not found")
     p = _case(tmp_path, small["synced"], ops, "synced.mcap", b",")
     _check(p, read_synced)
+
+
+def _same(a: Any, b: Any) -> bool:
+    """Deep equality of what a reader returns (dataclasses but their ``path``, arrays with
+    their dtype, NaN equal to NaN, containers, anything else by ``==``)."""
+    if dataclasses.is_dataclass(a) and not isinstance(a, type):
+        return type(a) is type(b) and all(
+            _same(getattr(a, f.name), getattr(b, f.name))
+            for f in dataclasses.fields(a)
+            if f.name != "path"
+        )
+    if isinstance(a, np.ndarray):
+        return (
+            isinstance(b, np.ndarray)
+            and a.dtype == b.dtype
+            and np.array_equal(a, b, equal_nan=a.dtype.kind == "f")
+        )
+    if isinstance(a, dict):
+        return isinstance(b, dict) and a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, list | tuple):
+        return type(a) is type(b) and len(a) == len(b) and all(map(_same, a, b))
+    return bool(a == b)
+
+
+def _metadata_bytes(data: bytes) -> list[int]:
+    """File offsets of every byte of the data section's Metadata records."""
+    out, pos = [], 8
+    while data[pos] != 0x0F:  # up to DataEnd
+        length = int.from_bytes(data[pos + 1 : pos + 9], "little")
+        if data[pos] == 0x0C:
+            out += range(pos, pos + 9 + length)
+        pos += 9 + length
+    return out
+
+
+@settings(FUZZ, max_examples=max(FUZZ.max_examples // 2, 1))
+@given(at=st.integers(0, 2**31), bits=st.integers(1, 255), in_metadata=st.booleans())
+def test_mcap_readers_never_return_changed_contents(
+    small: dict[str, Path], tmp_path: Path, at: int, bits: int, in_metadata: bool
+) -> None:
+    """One changed byte of a raw or a synced MCAP (some bits flipped; half the time in a
+    metadata record, which has no CRC of its own): the reader refuses the file with one
+    line naming it, or returns exactly what the intact file gives (a damaged message
+    index is read through). A change that comes back silently fails."""
+    for key, read in (("raw", read_raw), ("synced", read_synced)):
+        if key not in small:
+            continue
+        src = small[key].read_bytes()
+        where = _metadata_bytes(src) if in_metadata else range(len(src))
+        b = bytearray(src)
+        b[where[at % len(where)]] ^= bits
+        p = tmp_path / f"{key}.mcap"
+        p.write_bytes(bytes(b))
+        try:
+            got = read(p)
+        except MorpinetError as exc:
+            _one_line_error(exc, p)
+            continue
+        assert _same(got, read(small[key])), (key, where[at % len(where)], bits)
 
 
 ODD_JSON: list[Any] = [None, "x", "", [], {}, 1e308, -1, 2**70, True, float("nan"), 0.5]
