@@ -350,10 +350,14 @@ def import_published(
 
         # Threads, not processes: the import's work (polars encoding, Arrow gathers,
         # zstd, CRCs, hashing) runs without the GIL, and a spawned worker would spend
-        # more CPU importing the package than it saves.
+        # more CPU importing the package than it saves. Each worker compresses its own
+        # chunks: the workers already fill the cores.
+        from functools import partial
+
         todo.sort(key=lambda t: -size[t[1]])  # largest first: workers finish together
+        one = partial(import_published_job, compress_threads=1)
         with ThreadPoolExecutor(max_workers=jobs) as pool:
-            for name in pool.map(import_published_job, todo):
+            for name in pool.map(one, todo):
                 done.append(name)
                 _tick(progress, len(done), len(todo), f"imported {name}")
     else:

@@ -567,8 +567,10 @@ def write_published_mcap(
     out: Path,
     traj: PublishedTrajectory,
     arrays: PublishedArrays | None = None,
+    compress_threads: int | None = None,
 ) -> str:
-    """Write one published trajectory in the synced contract, atomically.
+    """Write one published trajectory in the synced contract, atomically
+    (``compress_threads``: as :func:`~morpinet_data.mcap_io.write_mcap`).
 
     Time base: 0 ns at the first epoch, 100 ms per epoch. Accel is copied
     unchanged, gyro converted deg/s -> rad/s (``np.deg2rad``), nothing else.
@@ -605,7 +607,12 @@ def write_published_mcap(
             }
         )
     }
-    return write_mcap(out, channels, [("recording", meta), ("ingest_report", report)])
+    return write_mcap(
+        out,
+        channels,
+        [("recording", meta), ("ingest_report", report)],
+        compress_threads=compress_threads,
+    )
 
 
 def write_synced_mcap(
@@ -684,8 +691,11 @@ def write_synced_mcap(
     )
 
 
-def import_published_one(root: Path, name: str, out: Path) -> tuple[str, SyncedRecording | None]:
-    """Import published trajectory ``name`` to the synced MCAP ``out`` and its hand-off.
+def import_published_one(
+    root: Path, name: str, out: Path, compress_threads: int | None = None
+) -> tuple[str, SyncedRecording | None]:
+    """Import published trajectory ``name`` to the synced MCAP ``out`` and its hand-off
+    (``compress_threads``: as :func:`~morpinet_data.mcap_io.write_mcap`).
 
     Returns:
         the MCAP's sha256 (hex), as its writer hashed it, and the synced recording
@@ -697,14 +707,14 @@ def import_published_one(root: Path, name: str, out: Path) -> tuple[str, SyncedR
 
     traj = load_published(Path(root), name)
     arrays = published_arrays(traj)
-    digest = write_published_mcap(Path(out), traj, arrays)
+    digest = write_published_mcap(Path(out), traj, arrays, compress_threads)
     return digest, write_published_handoff(Path(out), traj, arrays, digest)
 
 
-def import_published_job(args: tuple[str, str, str]) -> str:
+def import_published_job(args: tuple[str, str, str], compress_threads: int | None = None) -> str:
     """Worker entry point: (dataset root, trajectory, output path) -> import it."""
     root, name, out = args
-    import_published_one(Path(root), name, Path(out))
+    import_published_one(Path(root), name, Path(out), compress_threads)
     return name
 
 

@@ -331,10 +331,15 @@ class _Messages:
 
 
 def _packed_chunks(
-    messages: _Messages, starts: Sequence[int], ends: Sequence[int]
+    messages: _Messages,
+    starts: Sequence[int],
+    ends: Sequence[int],
+    compress_threads: int | None = None,
 ) -> Iterator[tuple[bytes, int, int]]:
     """(zstd frame, CRC32 and size of the body) of each chunk, in order, framed and
-    compressed in threads (Arrow's gather, zstd and crc32 release the GIL).
+    compressed in threads (Arrow's gather, zstd and crc32 release the GIL):
+    ``compress_threads`` of them (default: up to 4, as many as the process may use;
+    1: in the calling thread).
 
     Each chunk is compressed on its own, so the bytes do not depend on the number
     of threads: the output stays deterministic. Level 1 with a 4096-entry match
@@ -350,7 +355,7 @@ def _packed_chunks(
         return out, zlib.crc32(body), body.size
 
     jobs = list(zip(starts, ends, strict=True))
-    threads = min(len(jobs), usable_cpus(_COMPRESS_THREADS))
+    threads = min(len(jobs), compress_threads or usable_cpus(_COMPRESS_THREADS))
     if threads <= 1:
         yield from map(one, jobs)
         return
@@ -372,19 +377,23 @@ def write_mcap(
     channels: Sequence[ChannelStream],
     metadata: Sequence[tuple[str, Mapping[str, str]]] = (),
     chunk_bytes: int = _DEFAULT_CHUNK_BYTES,
+    compress_threads: int | None = None,
 ) -> str:
     """Write ``channels`` and ``metadata`` records to ``path`` atomically.
 
     Messages of all channels are merged into log-time order (stable: equal times
     keep the order of ``channels``); each message's sequence number is its index
-    in its channel. Output is deterministic: the same input gives the same bytes.
+    in its channel. Output is deterministic: the same input gives the same bytes,
+    whatever ``compress_threads`` (threads compressing the chunks; default up to 4,
+    as many as the process may use; 1 for a caller that already runs one writer per
+    core, where more threads would only take turns).
 
     Returns:
         the hex sha256 of the file's bytes, hashed as they are written (no re-read).
     """
     with atomic_output(path) as f:
         hashed = _HashingWriter(f)
-        _write_stream(hashed, channels, metadata, chunk_bytes)  # type: ignore[arg-type]
+        _write_stream(hashed, channels, metadata, chunk_bytes, compress_threads)  # type: ignore[arg-type]
     return hashed.sha256.hexdigest()
 
 
@@ -407,6 +416,7 @@ def _write_stream(
     channels: Sequence[ChannelStream],
     metadata: Sequence[tuple[str, Mapping[str, str]]],
     chunk_bytes: int,
+    compress_threads: int | None = None,
 ) -> None:
     rb = RecordBuilder()
     crc = 0
@@ -467,7 +477,7 @@ def _write_stream(
     ends = np.concatenate([bounds, [total]]) if total else np.zeros(0, np.int64)
 
     chunk_indexes: list[ChunkIndex] = []
-    packed = _packed_chunks(messages, starts.tolist(), ends.tolist())
+    packed = _packed_chunks(messages, starts.tolist(), ends.tolist(), compress_threads)
     for a, b, (compressed, body_crc, body_size) in zip(
         starts.tolist(), ends.tolist(), packed, strict=True
     ):

@@ -35,6 +35,7 @@ import shutil
 from collections.abc import Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import asdict, dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -240,11 +241,12 @@ def _covered_s(start_epoch: npt.NDArray[np.int64], span: int) -> float:
 _Job = tuple[Recording, str, str, Pipeline, str | None]  # rec, MCAP, Parquet, pipeline, import root
 
 
-def _one_recording(args: _Job) -> dict[str, Any]:
+def _one_recording(args: _Job, compress_threads: int | None = None) -> dict[str, Any]:
     """Window one recording into its Parquet file (worker entry point).
 
     With an import root, the published recording is first imported to its synced
-    MCAP (and hand-off) here, and windowed from what was just written.
+    MCAP (and hand-off) here, and windowed from what was just written
+    (``compress_threads``: the writer's, see :func:`morpinet_data.mcap_io.write_mcap`).
     """
     rec, mcap_s, out_s, pipe, import_root = args
     mcap, out = Path(mcap_s), Path(out_s)
@@ -252,7 +254,7 @@ def _one_recording(args: _Job) -> dict[str, Any]:
     if import_root is not None:  # the arrays just written, and the writer's hash
         from morpinet_data.contracts import import_published_one
 
-        digest, synced = import_published_one(Path(import_root), rec.name, mcap)
+        digest, synced = import_published_one(Path(import_root), rec.name, mcap, compress_threads)
     if synced is None:
         # The import's hand-off of the arrays it wrote to exactly these MCAP bytes, else
         # the MCAP's messages (see morpinet_data.handoff); digest: the MCAP's sha256.
@@ -430,9 +432,14 @@ def build_dataset(
             local, pooled = [], []
         if local:
             # Threads: reading the hand-off, hashing, windowing and the Parquet
-            # writer run without the GIL, and a thread costs nothing to start.
+            # writer run without the GIL, and a thread costs nothing to start. With
+            # several, each compresses its own MCAP's chunks (they fill the cores
+            # already: more threads would only take turns).
+            one = partial(
+                _one_recording, compress_threads=1 if jobs > 1 and len(local) > 1 else None
+            )
             with ThreadPoolExecutor(max_workers=max(1, jobs)) as threads:
-                for res in threads.map(_one_recording, local):
+                for res in threads.map(one, local):
                     results.append(res)
                     done(res)
         if pooled:

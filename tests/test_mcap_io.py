@@ -181,6 +181,10 @@ def test_small_chunks_hold_every_message_in_merged_order(tmp_path, export_g4):
         chunks = reader.get_summary().statistics.chunk_count
     assert got == [(t, f"/imu/{k}", i, p) for t, k, i, p in expected]
     assert chunks > 100  # a few messages per chunk: the chunk framing is what is tested
+    for threads in (1, 3):  # compressed in the calling thread or in 3: the same bytes
+        again = tmp_path / f"threads{threads}.mcap"
+        write_mcap(again, chans, chunk_bytes=700, compress_threads=threads)
+        assert again.read_bytes() == out.read_bytes(), threads
 
 
 def test_json_payloads_round_trip_floats_exactly():
