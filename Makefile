@@ -14,7 +14,7 @@ PIPELINE   ?= sample
 DATA       ?= $(firstword $(wildcard ../shared/datasets/morpinet-public))
 SAMPLE     := data/sample
 
-.PHONY: help venv test lint bench evaluate train dataset ingest sync import clean test-min wheel-smoke
+.PHONY: help venv test lint bench evaluate train dataset ingest sync import clean test-min wheel-smoke reference-readers
 help:  ## list targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | sed 's/:.*## /\t/'
 
@@ -49,6 +49,15 @@ test-min:  ## the tests against the declared minimum versions (constraints/minim
 
 wheel-smoke:  ## build the wheel, install it into a fresh venv, run the sample chain from elsewhere
 	.ci/wheel-smoke
+
+# The TypeScript MCAP reference reader (@mcap/core, what Foxglove reads MCAP with), pinned
+# by its package-lock.json: tests/test_foxglove.py reads every MCAP the sample chain writes
+# with it, and skips (saying why) where node or this install is missing.
+READERS := tests/reference_readers
+reference-readers: $(READERS)/node_modules/.installed  ## npm ci the TypeScript MCAP reader for the tests (needs node)
+$(READERS)/node_modules/.installed: $(READERS)/package-lock.json $(READERS)/package.json
+	cd $(READERS) && npm ci --no-audit --no-fund --ignore-scripts --fetch-timeout=30000 --fetch-retries=1 >/dev/null
+	touch $@
 
 bench: $(STAMP)  ## speed benchmarks -> $(BUILD)/bench/bench.json
 	$(PY) bench/run.py --data "$(DATA)" --out $(BUILD)/bench/bench.json

@@ -13,6 +13,7 @@ from __future__ import annotations
 import gzip
 import json
 import os
+import shutil
 import subprocess
 from pathlib import Path
 
@@ -120,6 +121,46 @@ def test_results_mcap_opens_with_the_official_reader(built):
             assert topics[f"/{stem}/{leaf}"][0] == schema
     assert topics["/tf"][0] == "foxglove.FrameTransform"
     assert topics["/eval/4"][2] == topics["/gt/pose"][2] > 150
+
+
+READERS = Path(__file__).parent / "reference_readers"
+
+
+def _typescript_read(paths: list[Path]) -> list[dict]:
+    """``paths`` through the TypeScript reference reader (``reference_readers/read_mcap.js``)."""
+    node = shutil.which("node")
+    if node is None or not (READERS / "node_modules" / "@mcap" / "core").is_dir():
+        pytest.skip(
+            "the TypeScript MCAP reader is not installed: make reference-readers (needs node, npm)"
+        )
+    r = subprocess.run(
+        [node, str(READERS / "read_mcap.js"), *map(str, paths)],
+        capture_output=True,
+        text=True,
+        check=False,
+        timeout=600,
+    )
+    assert r.returncode == 0, r.stderr
+    out: list[dict] = json.loads(r.stdout)
+    return out
+
+
+def test_every_mcap_reads_in_foxglove_s_reader(built, tmp_path, data_root):
+    """The raw, synced and results MCAPs of the sample chain, and a published synced one,
+    read by @mcap/core (the TypeScript reference reader Foxglove uses; pinned in
+    reference_readers/): every message of every channel (chunk CRCs validated, each JSON
+    payload parsed), the statistics' counts, the metadata records, and the stream
+    reader over the whole file, all as this project's reader gives them."""
+    pub = tmp_path / "published_g.mcap"
+    write_published_mcap(pub, load_published(data_root, "g"))
+    paths = [*sorted(built.rglob("*.mcap")), pub]
+    assert len(paths) >= 4
+    for path, got in zip(paths, _typescript_read(paths), strict=True):
+        ours = read_mcap(path)
+        assert got["errors"] == [], (path.name, got["errors"])
+        assert got["topics"] == {t: n for t, (_, _, n) in ours.topics.items() if n}, path
+        assert got["stream_messages"] == sum(n for _, _, n in ours.topics.values()) > 0
+        assert got["metadata"] == list(ours.metadata), path
 
 
 def test_results_tracks_equal_the_metrics(built):
