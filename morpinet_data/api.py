@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from morpinet_data.errors import MorpinetError
+from morpinet_data.errors import MorpinetError, need_file
 from morpinet_data.layout import MODEL_CARD, ONNX, REPORT_MD, WEIGHTS, BuildLayout, slug
 from morpinet_data.memory import keep_freed_memory
 from morpinet_data.records import JSON, DatasetCard, JSONObject, Metrics, ModelCard, SyncReport
@@ -75,16 +75,11 @@ def _tick(progress: ProgressFn | None, done: int, total: int, text: str) -> None
         progress(done, total, text)
 
 
-def _need_file(path: Path, what: str) -> None:
-    if not Path(path).is_file():
-        raise MorpinetError(f"{path}: {what} not found")
-
-
 def _need_out(path: Path, suffix: str) -> None:
     if Path(path).suffix != suffix:
-        raise MorpinetError(f"{path}: output must end in {suffix}")
+        raise MorpinetError(f"output must end in {suffix}", path=path)
     if Path(path).is_dir():
-        raise MorpinetError(f"{path}: is a directory")
+        raise MorpinetError("is a directory", path=path)
 
 
 def _need_torch(verb: str) -> None:
@@ -114,7 +109,7 @@ def _pipeline(pipeline: Path | Pipeline, data: Path | None, check_sources: bool 
 
     if isinstance(pipeline, Pipeline):
         return pipeline
-    _need_file(Path(pipeline), "pipeline file")
+    need_file(Path(pipeline), "pipeline file")
     return load_pipeline(
         Path(pipeline), data_root=data if data and str(data) else None, check_sources=check_sources
     )
@@ -162,8 +157,8 @@ def ingest(
     if not specs:
         raise MorpinetError("ingest needs at least one IMU export")
     for _, p in specs:
-        _need_file(p, "IMU export")
-    _need_file(Path(rtk), "RTK log")
+        need_file(p, "IMU export")
+    need_file(Path(rtk), "RTK log")
     _need_out(Path(out), ".mcap")
     if date is not None and not re.fullmatch(r"\d{4}-\d{2}-\d{2}", date):
         raise MorpinetError(f"--date {date!r}: expected YYYY-MM-DD", path=rtk)
@@ -232,12 +227,12 @@ def sync(
     from morpinet_data.contracts import read_raw
     from morpinet_data.sync import synchronize, write_sync_result
 
-    _need_file(Path(raw), "raw MCAP")
+    need_file(Path(raw), "raw MCAP")
     _need_out(Path(out), ".mcap")
     if report is not None and Path(report).suffix != ".json":
-        raise MorpinetError(f"{report}: --report must end in .json")
+        raise MorpinetError("--report must end in .json", path=report)
     if plot is not None and Path(plot).suffix != ".png":
-        raise MorpinetError(f"{plot}: --plot must end in .png")
+        raise MorpinetError("--plot must end in .png", path=plot)
     check_output_paths(Path(out), report, plot)  # every output writable before any is written
     _tick(progress, 0, 4, "reading")
     rec = read_raw(Path(raw))
@@ -279,7 +274,7 @@ def ingest_sync(
     from morpinet_data.engine import Engine
     from morpinet_data.manifest import ingest_sync_manifest, load_manifest
 
-    _need_file(Path(manifest), "manifest")
+    need_file(Path(manifest), "manifest")
     eng = _engine(engine, jobs) or Engine("local", jobs)
     recs = load_manifest(Path(manifest))
     count = [0]
@@ -315,7 +310,7 @@ def import_published(
     eng = _engine(engine, jobs)
     root = Path(root)
     if not root.is_dir():
-        raise MorpinetError(f"{root}: dataset folder not found")
+        raise MorpinetError("dataset folder not found", path=root)
     if (out is None) == (out_dir is None):
         raise MorpinetError("give exactly one of --out (one recording) or --out-dir")
     if out is not None:
@@ -489,12 +484,12 @@ def train(
             pipe.training, epochs=epochs, validation=validation, seed=seed
         )
     except ValueError as exc:
-        raise MorpinetError(f"{pipe.path}: training: {exc}") from None
+        raise MorpinetError(f"training: {exc}", path=pipe.path) from None
     layout = BuildLayout(Path(build))
     ds = Path(dataset) if dataset is not None else layout.dataset_dir(pipe.name)
     target = Path(out) if out is not None else layout.model_dir(pipe.name)
     if not (ds / "dataset.json").exists():
-        raise MorpinetError(f"{ds}: no dataset.json (run make dataset PIPELINE={pipe.name})")
+        raise MorpinetError(f"no dataset.json (run make dataset PIPELINE={pipe.name})", path=ds)
     DatasetCard.read(ds / "dataset.json")  # a broken card fails before any output is written
 
     def tick(epoch: int, row: dict[str, float]) -> None:
@@ -533,7 +528,7 @@ def load_model(model_dir: Path | None = None, weights: Path | None = None) -> Lo
             "give exactly one of --model DIR (weights.pt + model.json) or --weights FILE.pth"
         )
     path = Path(weights) if weights is not None else Path(str(model_dir)) / WEIGHTS
-    _need_file(path, "weights file")
+    need_file(path, "weights file")
     _need_torch("loading D-Net")
     from morpinet_data.nav.dnet import load_state_dict_file
 
@@ -621,7 +616,7 @@ def evaluate(
             gyro_bias=gyro_bias,
         )
     except ValueError as exc:
-        raise MorpinetError(f"{pipe.path}: evaluation: {exc}") from None
+        raise MorpinetError(f"evaluation: {exc}", path=pipe.path) from None
     layout = BuildLayout(Path(build))
     target = Path(out) if out is not None else layout.report_dir(pipe.name)
     total = len(pipe.by_split("test")) + len(pipe.by_split("ins"))
@@ -674,10 +669,10 @@ def navigate(synced: Path, model_dir: Path, out: Path, backend: str = "auto") ->
     from morpinet_data.nav.stream import dnet_predictor
     from morpinet_data.nav.stream import navigate as run_navigator
 
-    _need_file(Path(synced), "synced MCAP")
+    need_file(Path(synced), "synced MCAP")
     _need_out(Path(out), ".mcap")
     if not Path(model_dir).is_dir():
-        raise MorpinetError(f"{model_dir}: model folder not found")
+        raise MorpinetError("model folder not found", path=model_dir)
     if backend not in ("auto", "onnx", "torch"):
         raise MorpinetError(f"backend {backend!r}: expected auto, onnx or torch")
     predict, chosen = dnet_predictor(Path(model_dir), backend)
@@ -695,7 +690,7 @@ def export_onnx(
     default ``MODEL/dnet.onnx``. Needs the ``onnx`` extra."""
     target = Path(out) if out is not None else Path(model_dir or ".") / ONNX
     if target.suffix != ".onnx":
-        raise MorpinetError(f"{target}: output must end in .onnx")
+        raise MorpinetError("output must end in .onnx", path=target)
     loaded = load_model(model_dir, weights)
     try:
         import onnx  # noqa: F401

@@ -35,6 +35,7 @@ from rich.table import Table
 
 from morpinet_data import __version__
 from morpinet_data.boundary import BoundaryGroup, guard
+from morpinet_data.errors import need_file
 
 # Before torch loads: OpenMP threads that wait sleep instead of spinning, so a
 # multi-threaded torch run does not steal the core its peer needs on a busy machine.
@@ -223,11 +224,6 @@ def _root(
         level=logging.INFO if verbose else logging.ERROR,
         format="%(levelname)s %(name)s: %(message)s",
     )
-
-
-def _need_file(path: Path, what: str) -> None:
-    if not path.is_file():
-        _fail(f"{path}: {what} not found")
 
 
 def _parse_imu(spec: str) -> tuple[str | None, Path]:
@@ -695,8 +691,8 @@ def inspect(
     """Channels, message counts, rates, time span, gaps and metadata of an MCAP file."""
     from morpinet_data.inspect import inspect_mcap
 
-    _need_file(file, "MCAP file")
     with _domain_errors():
+        need_file(file, "MCAP file")
         info = inspect_mcap(file)
     if as_json:
         sys.stdout.write(json.dumps(info, indent=2) + "\n")

@@ -212,7 +212,7 @@ def _resolve(uri: str | Path) -> tuple[Any, str]:
     try:
         filesystem, path = fs.FileSystem.from_uri(str(uri))
     except (ValueError, OSError) as exc:
-        raise MorpinetError(f"{uri}: not a path or URI pyarrow.fs can open ({exc})") from None
+        raise MorpinetError(f"not a path or URI pyarrow.fs can open ({exc})", path=uri) from None
     return filesystem, str(path)
 
 
@@ -240,7 +240,7 @@ def _download(uri: str, target: Path) -> None:
         with filesystem.open_input_stream(path) as src, open(target, "wb") as dst:
             shutil.copyfileobj(src, dst, 1 << 20)
     except (OSError, FileNotFoundError) as exc:
-        raise MorpinetError(f"{uri}: cannot read ({exc})") from None
+        raise MorpinetError(f"cannot read ({exc})", path=uri) from None
 
 
 def _upload(source: Path, uri: str) -> None:
@@ -251,7 +251,7 @@ def _upload(source: Path, uri: str) -> None:
         with open(source, "rb") as src, filesystem.open_output_stream(path) as dst:
             shutil.copyfileobj(src, dst, 1 << 20)
     except OSError as exc:
-        raise MorpinetError(f"{uri}: cannot write ({exc})") from None
+        raise MorpinetError(f"cannot write ({exc})", path=uri) from None
 
 
 @dataclass(frozen=True)

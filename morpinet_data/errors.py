@@ -29,6 +29,7 @@ __all__ = [
     "PipelineError",
     "SchemaError",
     "error_detail",
+    "need_file",
     "reading",
     "reads_file",
 ]
@@ -243,3 +244,17 @@ def reads_file(what: str) -> Callable[[_F], _F]:
         return cast(_F, wrapper)
 
     return deco
+
+
+def need_file(path: str | Path, what: str) -> None:
+    """Refuse an input that is not an existing regular file, in one line naming it.
+
+    Raises:
+        MorpinetError: ``path`` is a directory, or does not exist (``what``: what the
+            file should be, e.g. ``"raw MCAP"``).
+    """
+    p = Path(path)
+    if p.is_dir():
+        raise MorpinetError(f"is a directory, expected a file ({what})", path=p)
+    if not p.is_file():
+        raise MorpinetError(f"{what} not found", path=p)

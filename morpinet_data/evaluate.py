@@ -421,7 +421,7 @@ def training_gyro_bias(pipe: Pipeline, build: Path, cfg: EvalConfig) -> dict[str
     """Each IMU id's gyro z bias (rad/s) from ``pipe``'s train split (see nav.calibration)."""
     recs = pipe.by_split("train")
     if not recs:
-        raise MorpinetError(f"{pipe.path}: gyro_bias training needs a train split")
+        raise MorpinetError("gyro_bias training needs a train split", path=pipe.path)
 
     def windows(s: SyncedRecording) -> tuple[npt.NDArray[np.int64], Array, Array]:
         w = recording_windows(s, "test", pipe.windows, pipe.cleaning)
@@ -454,7 +454,7 @@ def evaluate(
     tests = pipe.by_split("test")
     straight = pipe.by_split("ins")
     if not tests:
-        raise MorpinetError(f"{pipe.path}: no test recording to evaluate")
+        raise MorpinetError("no test recording to evaluate", path=pipe.path)
     other = _other_protocol(cfg)
     gyro_bias = training_gyro_bias(pipe, build, cfg) if cfg.gyro_bias == "training" else {}
     gains = dict(cfg.morpi_gain)

@@ -78,7 +78,7 @@ def plan_fleet(root: Path, n: int, seed: int = 0) -> list[FleetSpec]:
     """``n`` fleet specs over the published trajectories of ``root`` (round-robin)."""
     bases = _bases(root)
     if not bases:
-        raise MorpinetError(f"{root}: no published trajectory with IMU files")
+        raise MorpinetError("no published trajectory with IMU files", path=root)
     names = list(bases)
     rng = np.random.default_rng(seed)
     specs = []

@@ -763,7 +763,7 @@ def read_mcap(path: Path, check_data: bool = True) -> McapContents:
             except (McapError, struct.error, ValueError, zstandard.ZstdError) as exc:
                 raise InputFormatError(path, None, f"corrupt MCAP ({exc})") from None
     except OSError as exc:
-        raise MorpinetError(f"{path}: cannot read ({exc.strerror})") from None
+        raise MorpinetError(f"cannot read ({exc.strerror})", path=path) from None
     if summary is None or summary.statistics is None:
         raise InputFormatError(path, None, "MCAP has no summary section (unfinished write?)")
     stats = summary.statistics
@@ -1032,7 +1032,7 @@ def read_topic_frames(
             except (struct.error, zstandard.ZstdError, UnicodeDecodeError) as exc:
                 raise InputFormatError(path, None, f"corrupt MCAP ({exc})") from None
     except OSError as exc:
-        raise MorpinetError(f"{path}: cannot read ({exc.strerror})") from None
+        raise MorpinetError(f"cannot read ({exc.strerror})", path=path) from None
     _check_counts(path, summary, by_topic, groups)
     frames: dict[str, pl.DataFrame] = {}
     topic_of = {cid: t for t, cid in by_topic.items()}

@@ -300,15 +300,17 @@ class _RtkGrid:
 def _rtk_grid(rec: RawRecording) -> _RtkGrid:
     t = rec.rtk_utc_ns
     if t.size < 10:
-        raise SyncError(f"{rec.path}: only {t.size} RTK fixes")
+        raise SyncError(f"only {t.size} RTK fixes", path=rec.path)
     utc0 = int(t[0])
     k = np.rint((t - utc0) / RTK_PERIOD_NS).astype(np.int64)
     jitter = np.abs(t - (utc0 + k * RTK_PERIOD_NS))
     if jitter.max() > 5_000_000:
         i = int(np.argmax(jitter))
-        raise SyncError(f"{rec.path}: RTK epoch {i} is {jitter[i] / 1e6:.1f} ms off the 10 Hz grid")
+        raise SyncError(
+            f"RTK epoch {i} is {jitter[i] / 1e6:.1f} ms off the 10 Hz grid", path=rec.path
+        )
     if np.any(np.diff(k) <= 0):
-        raise SyncError(f"{rec.path}: RTK epochs are not strictly increasing")
+        raise SyncError("RTK epochs are not strictly increasing", path=rec.path)
     n = int(k[-1]) + 1
     have = np.zeros(n, dtype=bool)
     have[k] = True

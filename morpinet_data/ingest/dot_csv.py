@@ -27,6 +27,7 @@ import gzip
 import io
 import logging
 import re
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -204,11 +205,11 @@ def read_text_bytes(path: Path) -> bytes:
     try:
         raw = Path(path).read_bytes()
     except OSError as exc:
-        raise MorpinetError(f"{path}: cannot read ({exc.strerror})") from None
+        raise MorpinetError(f"cannot read ({exc.strerror})", path=path) from None
     if raw[:2] == b"\x1f\x8b":
         try:
             return gzip.decompress(raw)
-        except (OSError, EOFError) as exc:
+        except (OSError, EOFError, zlib.error) as exc:  # zlib.error: damaged deflate data
             raise InputFormatError(path, None, f"broken gzip stream ({exc})") from None
     return raw
 

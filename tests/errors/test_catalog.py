@@ -170,6 +170,9 @@ def _mutate_bytes(src: Path, dst: Path, how: str) -> Path:
             b[i] ^= 0x55
     elif how == "tail":
         b = b[: n - 17]
+    elif how == "deflate":  # a gzip file's first deflate block header (after a 10-byte header)
+        assert b[:2] == b"\x1f\x8b" and not b[3] & 0x08, "a gzip file without a file name"
+        b[12:16] = b"\xff" * 4
     else:  # pragma: no cover
         raise ValueError(how)
     dst.parent.mkdir(parents=True, exist_ok=True)
@@ -498,6 +501,32 @@ def _(c: Ctx) -> Case:
     p = _mutate_bytes(c.real.csv4, c.d / "raw_imu_g_4.csv.gz", "truncate")
     return Case(
         ["ingest", "--imu", p, "--rtk", c.real.pos, "--out", c.d / "o.mcap"], ["raw_imu_g_4"]
+    )
+
+
+@case("ingest", "csv gzip with damaged deflate data")
+def _(c: Ctx) -> Case:
+    p = _mutate_bytes(c.real.csv4, c.d / "raw_imu_g_4.csv.gz", "deflate")
+    return Case(
+        ["ingest", "--imu", p, "--rtk", c.real.pos, "--out", c.d / "o.mcap"],
+        ["raw_imu_g_4.csv.gz", "broken gzip stream"],
+    )
+
+
+@case("ingest", "rtk gzip with damaged deflate data")
+def _(c: Ctx) -> Case:
+    from realfiles import SAMPLE
+
+    p = _mutate_bytes(SAMPLE / "rtk_g.nmea.gz", c.d / "rtk_g.nmea.gz", "deflate")
+    return Case(_ingest_rtk(c, p), ["rtk_g.nmea.gz", "broken gzip stream"])
+
+
+@case("ingest", "imu export is a folder")
+def _(c: Ctx) -> Case:
+    (c.d / "exports_4").mkdir()
+    return Case(
+        ["ingest", "--imu", c.d / "exports_4", "--rtk", c.real.pos, "--out", c.d / "o.mcap"],
+        ["exports_4", "is a directory"],
     )
 
 
@@ -1340,6 +1369,12 @@ def _(c: Ctx) -> Case:
 def _(c: Ctx) -> Case:
     p = _metadata_changed(c.real.raw_mcap, c.d / "x.mcap", b'"gyro": "deg/s"', b'"gyro": "rad/s"')
     return Case(["inspect", p], ["x.mcap", "data section CRC mismatch"])
+
+
+@case("inspect", "a folder")
+def _(c: Ctx) -> Case:
+    (c.d / "recordings").mkdir()
+    return Case(["inspect", c.d / "recordings"], ["recordings", "is a directory"])
 
 
 @case("inspect", "a csv file")
