@@ -1028,11 +1028,16 @@ def _(c: Ctx) -> Case:
     return Case(args, ["IMU_j.npy"])
 
 
+def _mini_to_window_again(c: Ctx) -> tuple[Path, Path]:
+    """The mini pipeline and a copy of its build without its dataset (windows runs again)."""
+    p, b = _mini(c), _mini_build(c)
+    shutil.rmtree(b / "datasets")
+    return p, b
+
+
 @case("windows", "synced mcap corrupt")
 def _(c: Ctx) -> Case:
-    p = _mini(c)
-    b = _mini_build(c)
-    shutil.rmtree(b / "datasets")
+    p, b = _mini_to_window_again(c)
     mc = b / "mcap" / "synced" / "published" / "morpi_train_k.mcap"
     _mutate_bytes(mc, mc, "flip_middle")
     return Case(["windows", p, "--data", c.real.data_root, "--build", b], ["morpi_train_k.mcap"])
@@ -1041,9 +1046,7 @@ def _(c: Ctx) -> Case:
 @case("windows", "synced mcap metadata value changed")
 def _(c: Ctx) -> Case:
     """Its hand-off no longer names its hash: the MCAP is read, and its CRC refuses it."""
-    p = _mini(c)
-    b = _mini_build(c)
-    shutil.rmtree(b / "datasets")
+    p, b = _mini_to_window_again(c)
     mc = b / "mcap" / "synced" / "published" / "morpi_train_k.mcap"
     _metadata_changed(mc, mc, b'"accel": "m/s^2"', b'"accel": "m/s^3"')
     return Case(
@@ -1054,18 +1057,14 @@ def _(c: Ctx) -> Case:
 
 @case("windows", "synced mcap is a raw one")
 def _(c: Ctx) -> Case:
-    p = _mini(c)
-    b = _mini_build(c)
-    shutil.rmtree(b / "datasets")
+    p, b = _mini_to_window_again(c)
     shutil.copy(c.real.raw_mcap, b / "mcap" / "synced" / "published" / "morpi_train_j.mcap")
     return Case(["windows", p, "--data", c.real.data_root, "--build", b], ["morpi_train_j.mcap"])
 
 
 @case("windows", "out under a regular file")
 def _(c: Ctx) -> Case:
-    p = _mini(c)
-    b = _mini_build(c)
-    shutil.rmtree(b / "datasets")
+    p, b = _mini_to_window_again(c)
     (c.d / "afile").write_text("x")
     return Case(
         [
@@ -1084,9 +1083,7 @@ def _(c: Ctx) -> Case:
 
 @case("windows", "out is a file")
 def _(c: Ctx) -> Case:
-    p = _mini(c)
-    b = _mini_build(c)
-    shutil.rmtree(b / "datasets")
+    p, b = _mini_to_window_again(c)
     (c.d / "ds").write_text("my notes")
     return Case(
         ["windows", p, "--data", c.real.data_root, "--build", b, "--out", c.d / "ds"], ["ds"]
