@@ -64,8 +64,17 @@ def _run(args: list[object]) -> float:
 
 def _killed(args: list[object], watch: Path, after_s: float | None) -> bool:
     """Run ``args``; SIGKILL it when a hidden file shows under ``watch`` (or after
-    ``after_s``). Returns whether a hidden temporary existed at the kill."""
-    p = subprocess.Popen(_cli(args), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    ``after_s``). Returns whether a hidden temporary existed at the kill.
+
+    The child runs at a lower priority (nice 10): on 2 busy cores (training's two batch
+    parts) the watcher then wakes when it should, instead of missing a temporary that
+    exists for a few milliseconds (a checkpoint being written)."""
+    p = subprocess.Popen(
+        _cli(args),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        preexec_fn=lambda: os.nice(10),
+    )
     t0 = time.monotonic()
     caught = False
     try:
@@ -197,6 +206,8 @@ def test_sigkill_train(tmp_path: Path, real: Real) -> None:
         args,
         out,
         ["mini/weights.pt", "mini/model.json", "mini/curve.png"],
-        [None, 0.5],
+        # Killed at the first temporary twice: its temporaries (a checkpoint each epoch)
+        # live for milliseconds, so one watch may see none before the run ends.
+        [None, 0.5, None],
         resumable="mini",
     )
