@@ -13,6 +13,7 @@ import pytest
 from mcap.opcode import Opcode
 from mcap.reader import NonSeekingReader, make_reader
 from mcap.stream_reader import CRCValidationError
+from mcap_bytes import DATA_END, mcap_records, replaced_in_metadata
 
 from morpinet_data.contracts import (
     SCHEMA_DIR,
@@ -343,24 +344,6 @@ def test_corrupt_records_in_a_chunk_without_crc_are_one_error(tmp_path):
         read_topic_frame(p, "/a")
 
 
-def _data_records(data: bytes) -> list[tuple[int, int, int]]:
-    """(opcode, file offset, length) of each record of the data section, up to DataEnd."""
-    out, pos = [], 8
-    while True:
-        op, length = data[pos], int.from_bytes(data[pos + 1 : pos + 9], "little")
-        out.append((op, pos, length))
-        if op == Opcode.DATA_END:
-            return out
-        pos += 9 + length
-
-
-def _replaced_in_metadata(data: bytes, old: bytes, new: bytes) -> bytes:
-    """``data`` with ``old`` replaced by ``new`` (same length) inside its first Metadata record."""
-    _, pos, length = next(r for r in _data_records(data) if r[0] == Opcode.METADATA)
-    at = data.index(old, pos, pos + 9 + length)
-    return data[:at] + new + data[at + len(old) :]
-
-
 def test_a_changed_metadata_byte_is_refused(raw_mcap, tmp_path):
     """Metadata records have no CRC of their own; the data section's CRC (DataEnd) is what
     catches a changed byte in one. Read without that check, the raw gyro unit would
@@ -368,7 +351,7 @@ def test_a_changed_metadata_byte_is_refused(raw_mcap, tmp_path):
     reference stream reader refuses the same file."""
     bad = tmp_path / "units.mcap"
     bad.write_bytes(
-        _replaced_in_metadata(raw_mcap.read_bytes(), b'"gyro": "deg/s"', b'"gyro": "rad/s"')
+        replaced_in_metadata(raw_mcap.read_bytes(), b'"gyro": "deg/s"', b'"gyro": "rad/s"')
     )
     units = json.loads(read_mcap(bad, check_data=False).metadata["recording"]["units"])
     assert units["gyro"] == "rad/s"  # what would pass silently
@@ -385,12 +368,12 @@ def test_a_damaged_message_index_alone_is_read_through_but_not_with_more(raw_mca
     chunk's records the CRC holds: the file is read (the reader checks what an index
     locates). The same damage plus one changed metadata byte is refused."""
     data = raw_mcap.read_bytes()
-    _, pos, _ = next(r for r in _data_records(data) if r[0] == Opcode.MESSAGE_INDEX)
+    _, pos, _ = next(r for r in mcap_records(data) if r[0] == Opcode.MESSAGE_INDEX)
     start = pos + 9 + 6 + 8  # past the prefix, channel id and byte count, and a log time
     index_hit = data[:start] + b"\xff" * 8 + data[start + 8 :]
     (tmp_path / "index.mcap").write_bytes(index_hit)
     assert read_mcap(tmp_path / "index.mcap").metadata == read_mcap(raw_mcap).metadata
-    both = _replaced_in_metadata(index_hit, b'"gyro": "deg/s"', b'"gyro": "rad/s"')
+    both = replaced_in_metadata(index_hit, b'"gyro": "deg/s"', b'"gyro": "rad/s"')
     (tmp_path / "both.mcap").write_bytes(both)
     with pytest.raises(InputFormatError, match=r"both\.mcap: data section CRC mismatch"):
         read_mcap(tmp_path / "both.mcap")
@@ -402,10 +385,10 @@ def test_the_data_section_crc_is_taken_as_the_reference_writer_takes_it(tmp_path
     (none computed, that writer's default) leaves nothing to check."""
     p = _reference_mcap(tmp_path / "crc.mcap", 30, ["/a"], enable_data_crcs=True)
     data = p.read_bytes()
-    _, end, _ = _data_records(data)[-1]
+    _, end, _ = next(r for r in mcap_records(data) if r[0] == DATA_END)
     assert data[end + 9 : end + 13] != bytes(4)
     assert read_mcap(p).topics["/a"][2] == 30
-    _, at, length = _data_records(data)[0]  # the Header: its last byte is the library's
+    _, at, length = mcap_records(data)[0]  # the Header: its last byte is the library's
     at += 9 + length - 1
     bad = tmp_path / "header.mcap"
     bad.write_bytes(data[:at] + bytes([data[at] ^ 1]) + data[at + 1 :])
@@ -413,7 +396,7 @@ def test_the_data_section_crc_is_taken_as_the_reference_writer_takes_it(tmp_path
         read_mcap(bad)
     q = _reference_mcap(tmp_path / "nocrc.mcap", 30, ["/a"])
     data = q.read_bytes()
-    _, end, _ = _data_records(data)[-1]
+    _, end, _ = next(r for r in mcap_records(data) if r[0] == DATA_END)
     assert data[end + 9 : end + 13] == bytes(4)
     assert read_mcap(q).topics["/a"][2] == 30
 

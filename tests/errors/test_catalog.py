@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from mcap_bytes import mcap_records, replaced_in_metadata
 from realfiles import Real, files_under, run_cli, set_field
 
 VERBS = (
@@ -180,24 +181,9 @@ def _mutate_bytes(src: Path, dst: Path, how: str) -> Path:
     return dst
 
 
-def _mcap_records(b: bytes) -> list[tuple[int, int, int]]:
-    """(opcode, offset, body length) of each top-level MCAP record (to aim a mutation)."""
-    import struct
-
-    pos, out = 8, []
-    while pos + 9 <= len(b):
-        op = b[pos]
-        ln = struct.unpack_from("<Q", b, pos + 1)[0]
-        out.append((op, pos, ln))
-        if op == 0x02:
-            break
-        pos += 9 + ln
-    return out
-
-
 def _corrupt_record(src: Path, dst: Path, opcode: int, value: int = 0xFF) -> Path:
     b = bytearray(src.read_bytes())
-    _op, pos, ln = next(r for r in _mcap_records(bytes(b)) if r[0] == opcode)
+    _op, pos, ln = next(r for r in mcap_records(bytes(b)) if r[0] == opcode)
     for i in range(pos + 9 + 8, pos + 9 + min(ln, 256)):
         b[i] = value
     dst.write_bytes(bytes(b))
@@ -205,12 +191,8 @@ def _corrupt_record(src: Path, dst: Path, opcode: int, value: int = 0xFF) -> Pat
 
 
 def _metadata_changed(src: Path, dst: Path, old: bytes, new: bytes) -> Path:
-    """``src`` with ``old`` replaced by ``new`` (the same length) inside its first Metadata
-    record: a well-formed record whose value changed (no CRC of its own covers it)."""
-    b = src.read_bytes()
-    _op, pos, ln = next(r for r in _mcap_records(b) if r[0] == 0x0C)
-    at = b.index(old, pos, pos + 9 + ln)
-    dst.write_bytes(b[:at] + new + b[at + len(old) :])
+    """``src`` with :func:`replaced_in_metadata` written to ``dst``."""
+    dst.write_bytes(replaced_in_metadata(src.read_bytes(), old, new))
     return dst
 
 

@@ -27,6 +27,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from mcap_bytes import METADATA, mcap_records
 from realfiles import SAMPLE, Real
 
 from morpinet_data.contracts import read_raw, read_synced, write_raw_mcap
@@ -260,14 +261,13 @@ def _same(a: Any, b: Any) -> bool:
 
 
 def _metadata_bytes(data: bytes) -> list[int]:
-    """File offsets of every byte of the data section's Metadata records."""
-    out, pos = [], 8
-    while data[pos] != 0x0F:  # up to DataEnd
-        length = int.from_bytes(data[pos + 1 : pos + 9], "little")
-        if data[pos] == 0x0C:
-            out += range(pos, pos + 9 + length)
-        pos += 9 + length
-    return out
+    """File offsets of every byte of the file's Metadata records."""
+    return [
+        i
+        for op, pos, length in mcap_records(data)
+        if op == METADATA
+        for i in range(pos, pos + 9 + length)
+    ]
 
 
 @settings(FUZZ, max_examples=max(FUZZ.max_examples // 2, 1))

@@ -1,0 +1,35 @@
+"""Where the records of an MCAP file lie, to aim a mutation at one (tests only).
+
+Importable from every test module: pytest puts ``tests/`` on ``sys.path`` for
+``tests/conftest.py``.
+"""
+
+from __future__ import annotations
+
+import struct
+
+__all__ = ["DATA_END", "FOOTER", "METADATA", "mcap_records", "replaced_in_metadata"]
+
+METADATA, DATA_END, FOOTER = 0x0C, 0x0F, 0x02  # opcodes (MCAP spec)
+
+
+def mcap_records(data: bytes) -> list[tuple[int, int, int]]:
+    """(opcode, file offset, body length) of each top-level record after the leading
+    magic, up to and with the Footer (or as far as whole record heads go)."""
+    pos, out = 8, []
+    while pos + 9 <= len(data):
+        op = data[pos]
+        (length,) = struct.unpack_from("<Q", data, pos + 1)
+        out.append((op, pos, length))
+        if op == FOOTER:
+            break
+        pos += 9 + length
+    return out
+
+
+def replaced_in_metadata(data: bytes, old: bytes, new: bytes) -> bytes:
+    """``data`` with ``old`` replaced by ``new`` (the same length) inside its first Metadata
+    record: a well-formed record whose value changed (no CRC of its own covers it)."""
+    _, pos, length = next(r for r in mcap_records(data) if r[0] == METADATA)
+    at = data.index(old, pos, pos + 9 + length)
+    return data[:at] + new + data[at + len(old) :]
