@@ -671,7 +671,9 @@ def _data_section_end(f: io.BufferedReader, size: int) -> tuple[int, int] | None
     return (end, crc) if op == Opcode.DATA_END and length == 4 else None
 
 
-def _check_data_section(path: Path, f: io.BufferedReader, size: int) -> None:
+def _check_data_section(
+    path: Path, f: io.BufferedReader, size: int, channels: Iterable[int]
+) -> None:
     """Every byte of the data section against the DataEnd record's CRC, when its writer
     set one (the leading magic included, as the reference writer and stream reader take
     it).
@@ -681,7 +683,7 @@ def _check_data_section(path: Path, f: io.BufferedReader, size: int) -> None:
     changed byte in them. A mismatch that the chunks' message indexes alone explain
     (the CRC holds with each rebuilt from its chunk's records, every chunk whole) is no
     error: the reader checks what an index locates and walks the chunk where it does
-    not hold.
+    not hold (``channels``: the file's channel ids, whose indexes are rebuilt).
 
     Raises:
         InputFormatError: the data section does not match its CRC.
@@ -698,7 +700,7 @@ def _check_data_section(path: Path, f: io.BufferedReader, size: int) -> None:
         if not n:
             break
         crc, left = zlib.crc32(block[:n], crc), left - n
-    if crc == want or _indexes_explain(path, f, end, want):
+    if crc == want or _indexes_explain(path, f, end, want, channels):
         return
     raise InputFormatError(
         path,
@@ -708,13 +710,18 @@ def _check_data_section(path: Path, f: io.BufferedReader, size: int) -> None:
     )
 
 
-def _indexes_explain(path: Path, f: io.BufferedReader, end: int, want: int) -> bool:
+def _indexes_explain(
+    path: Path, f: io.BufferedReader, end: int, want: int, channels: Iterable[int]
+) -> bool:
     """Whether the data section's CRC is ``want`` with each Message Index record rebuilt
     from the records of the chunk before it (each chunk decompressed and checked: a
-    damaged chunk raises its own error). False where the records cannot be walked."""
+    damaged chunk raises its own error; its records walked once for all ``channels``).
+    False where the records cannot be walked."""
     f.seek(0)
     data = f.read(end)
-    crc, pos, body = zlib.crc32(data[: len(_MAGIC)]), len(_MAGIC), None
+    crc, pos = zlib.crc32(data[: len(_MAGIC)]), len(_MAGIC)
+    body: bytes | None = None
+    located: dict[int, npt.NDArray[np.int64]] = {}
     while pos < end:
         if pos + _REC_HEAD.size > end:
             return False
@@ -725,21 +732,24 @@ def _indexes_explain(path: Path, f: io.BufferedReader, end: int, want: int) -> b
         rec = data[pos:stop]
         if op == Opcode.CHUNK:
             body = _chunk_body(path, rec, pos)
+            located = _walk_offsets(body, channels)
         elif op == Opcode.MESSAGE_INDEX and body is not None and length >= 6:
-            rec = _message_index(body, _MSG_CHANNEL.unpack_from(rec, _REC_HEAD.size)[0])
+            (channel,) = _MSG_CHANNEL.unpack_from(rec, _REC_HEAD.size)
+            none = np.zeros(0, np.int64)  # a channel with no message in the chunk
+            rec = _message_index(body, channel, located.get(channel, none)) or rec
         crc, pos = zlib.crc32(rec, crc), stop
     return crc == want
 
 
-def _message_index(body: bytes, channel: int) -> bytes:
+def _message_index(body: bytes, channel: int, offsets: npt.NDArray[np.int64]) -> bytes | None:
     """The Message Index record of ``channel`` for the chunk records ``body``: (log time,
-    offset) of each of its messages, in record order."""
-    offs = _walk_offsets(body, [channel])[channel]
-    arr = np.frombuffer(body, np.uint8)
-    pairs = np.empty((offs.size, 2), "<u8")
-    pairs[:, 0] = arr[(offs + 15)[:, None] + np.arange(8)].copy().view("<u8").ravel()
-    pairs[:, 1] = offs
-    blob = pairs.tobytes()
+    offset) of each of its messages (at ``offsets``, in record order); None where those
+    are not its whole message records."""
+    found = _message_runs(np.frombuffer(body, np.uint8), {channel: offsets})
+    if found is None:
+        return None
+    offs, times, _, _ = found
+    blob = np.column_stack([times, offs]).astype("<u8").tobytes()
     return _INDEX_HEAD.pack(int(Opcode.MESSAGE_INDEX), 6 + len(blob), channel, len(blob)) + blob
 
 
@@ -759,7 +769,8 @@ def read_mcap(path: Path, check_data: bool = True) -> McapContents:
                 header = reader.get_header()
                 meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
                 if check_data and summary is not None:
-                    _check_data_section(path, f, os.fstat(f.fileno()).st_size)
+                    size = os.fstat(f.fileno()).st_size
+                    _check_data_section(path, f, size, summary.channels.keys())
             except (McapError, struct.error, ValueError, zstandard.ZstdError) as exc:
                 raise InputFormatError(path, None, f"corrupt MCAP ({exc})") from None
     except OSError as exc:
