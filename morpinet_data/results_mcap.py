@@ -48,6 +48,7 @@ from morpinet_data.foxglove import (
 from morpinet_data.mcap_io import (
     IMU_TOPIC_PREFIX,
     ChannelStream,
+    McapContents,
     json_payloads,
     read_mcap,
     read_topic_frames,
@@ -239,9 +240,11 @@ def _wrap(a: Array) -> Array:
     return out
 
 
-def _imu_channels(synced_path: Path, imu_ids: list[str]) -> list[ChannelStream]:
-    """The synced IMU channels, re-encoded unchanged (same topics, schema and fields)."""
-    contents = read_mcap(synced_path)
+def _imu_channels(
+    synced_path: Path, contents: McapContents, imu_ids: list[str]
+) -> list[ChannelStream]:
+    """The synced IMU channels, re-encoded unchanged (same topics, schema and fields;
+    ``contents``: the file's summary, as :func:`read_mcap` gave it)."""
     topics = [
         f"{IMU_TOPIC_PREFIX}{i}" for i in imu_ids if f"{IMU_TOPIC_PREFIX}{i}" in contents.topics
     ]
@@ -281,7 +284,8 @@ def write_results_mcap(
     t_end = np.asarray(win["end_ns"], np.int64)
     t0 = int(win["start_ns"])
     o_ned = np.asarray(win["origin_ned_m"], np.float64)
-    rec_meta = read_mcap(synced_path).metadata.get("recording", {})
+    contents = read_mcap(synced_path)  # once: the NED origin here, the IMU channels below
+    rec_meta = contents.metadata.get("recording", {})
     origin = json.loads(rec_meta.get("ned_origin", "null"))
     channels: list[ChannelStream] = [
         ChannelStream(
@@ -335,7 +339,7 @@ def write_results_mcap(
         cols["heading_error_rad"] = _wrap(psi - np.asarray(win["gt_heading_rad"], np.float64))
         cols["fused_error_m"] = np.hypot(pos[:, 0] - gt[:, 0], pos[:, 1] - gt[:, 1])
         channels.append(_eval_channel("/eval/fused", t_end, cols))
-    channels += _imu_channels(synced_path, imu_ids)
+    channels += _imu_channels(synced_path, contents, imu_ids)
     meta = {
         "name": recording,
         "contract": "results",
