@@ -5,16 +5,17 @@ units, log_time = unwrapped SampleTimeFine ns + a coarse UTC offset from ingest,
 ``log_time_offset_ns`` in the channel metadata; see ``ingest/timeline.py``), ``/rtk/fix``
 (``foxglove.LocationFix``) and ``/rtk/status`` (``morpinet.RtkStatus``) at UTC ns.
 
-Synced: ``/imu/<ID>`` (``morpinet.SyncedImu``, body frame, m/s^2 and rad/s) and
-``/rtk/ned`` (``morpinet.RtkNed``) on one time base, exactly 12 IMU samples per
-RTK epoch for every IMU: sample ``12 k + j`` is logged at epoch ``k``'s time plus
-``j / 120 s`` (rounded to the ns).
+Synced: ``/imu/<ID>`` (``morpinet_msgs/msg/SyncedImu``, a flat ROS 2 message in CDR:
+body frame, m/s^2 and rad/s) and ``/rtk/ned`` (``morpinet.RtkNed``, JSON) on one time
+base, exactly 12 IMU samples per RTK epoch for every IMU: sample ``12 k + j`` is
+logged at epoch ``k``'s time plus ``j / 120 s`` (rounded to the ns). Synced files of
+contract version 1 (JSON IMU messages, ``morpinet.SyncedImu``) are still read.
 
 Both carry the metadata records ``recording`` and ``ingest_report`` (see
-``schemas/metadata.*.json``). The JSON Schemas in ``morpinet_data/schemas/``
-(package data, read with :mod:`importlib.resources`; the checkout's top-level
-``schemas`` links there) are embedded in the files and are the single source of
-truth for message fields.
+``schemas/metadata.*.json``). The JSON Schemas and the ``.msg`` definition in
+``morpinet_data/schemas/`` (package data, read with :mod:`importlib.resources`; the
+checkout's top-level ``schemas`` links there) are embedded in the files and are the
+single source of truth for message fields.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import hashlib
 import json
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from functools import cache
 from importlib import resources
 from pathlib import Path
 
@@ -31,13 +33,17 @@ import numpy.typing as npt
 import polars as pl
 
 from morpinet_data import __version__
+from morpinet_data.arrow import binary_from_offsets
+from morpinet_data.cdr import FlatMessage, encode_flat, parse_flat_msg
 from morpinet_data.errors import InputFormatError, reads_file
 from morpinet_data.ingest.dot_csv import DotExport
 from morpinet_data.ingest.published import SAMPLES_PER_EPOCH, PublishedTrajectory
 from morpinet_data.ingest.rtk import FixQuality, RtkFixes, RtkIngestReport
 from morpinet_data.ingest.timeline import ImuClock, ImuTimeline, estimate_imu_timeline
 from morpinet_data.mcap_io import (
+    CDR_ENCODING,
     IMU_TOPIC_PREFIX,
+    ROS2MSG_ENCODING,
     TOPIC_RTK_FIX,
     TOPIC_RTK_NED,
     TOPIC_RTK_STATUS,
@@ -50,7 +56,7 @@ from morpinet_data.mcap_io import (
     read_topic_frames,
     write_mcap,
 )
-from morpinet_data.schema_files import load_schema, schema_names
+from morpinet_data.schema_files import load_schema, msg_bytes, schema_names
 from morpinet_data.schema_files import schema_bytes as _schema_bytes
 from morpinet_data.timebase import NS_PER_S
 
@@ -83,17 +89,18 @@ __all__ = [
     "write_synced_mcap",
 ]
 
-CONTRACT_VERSION = "1"
+CONTRACT_VERSION = "2"  # 2: synced /imu/<ID> in CDR (1: JSON; still read)
 # Package data: morpinet_data/schemas/*.json (in the wheel; the checkout's schemas/ links here).
 SCHEMA_DIR = Path(str(resources.files("morpinet_data").joinpath("schemas")))
 SCHEMA_RAW_IMU = "morpinet.RawImu"
-SCHEMA_SYNCED_IMU = "morpinet.SyncedImu"
+# The synced IMU stream is a flat ROS 2 message in CDR (morpinet_data.cdr): 60 bytes a
+# sample, encoded and decoded as one numpy array (the JSON of v1 cost most of the import).
+SCHEMA_SYNCED_IMU = "morpinet_msgs/msg/SyncedImu"
 SCHEMA_LOCATION_FIX = "foxglove.LocationFix"
 SCHEMA_RTK_STATUS = "morpinet.RtkStatus"
 SCHEMA_RTK_NED = "morpinet.RtkNed"
-SCHEMA_NAMES = (
+SCHEMA_NAMES = (  # the JSON Schemas of the contracts' channels
     SCHEMA_RAW_IMU,
-    SCHEMA_SYNCED_IMU,
     SCHEMA_LOCATION_FIX,
     SCHEMA_RTK_STATUS,
     SCHEMA_RTK_NED,
@@ -423,6 +430,40 @@ def imu_sample_times_ns(
     return np.asarray(epoch_times_ns, dtype=np.int64)[k] + offset
 
 
+@cache
+def synced_imu_type() -> FlatMessage:
+    """The ROS 2 type of the synced IMU messages (``morpinet_msgs/msg/SyncedImu``)."""
+    return parse_flat_msg(msg_bytes(SCHEMA_SYNCED_IMU).decode())
+
+
+def synced_imu_channel(
+    topic: str,
+    log_time_ns: npt.NDArray[np.int64],
+    source_index: npt.NDArray[np.int64],
+    body: npt.NDArray[np.float64],
+    metadata: Mapping[str, str],
+) -> ChannelStream:
+    """One synced IMU channel: ``body`` (N, 6) accel m/s^2 then gyro rad/s, body frame
+    (x forward, y right, z down), as ``morpinet_msgs/msg/SyncedImu`` messages in CDR;
+    ``source_index``: (N,) ``packet_counter``; ``log_time_ns``: (N,) sample times."""
+    msg = synced_imu_type()
+    cols: dict[str, npt.ArrayLike] = {"packet_counter": source_index}
+    cols.update({name: body[:, i] for i, name in enumerate(SYNCED_IMU_CHANNELS)})
+    data = encode_flat(msg, cols)
+    size = msg.dtype.itemsize
+    offsets = np.arange(0, data.size + 1, size, dtype=np.int64)
+    return ChannelStream(
+        topic,
+        SCHEMA_SYNCED_IMU,
+        msg_bytes(SCHEMA_SYNCED_IMU),
+        log_time_ns,
+        PayloadArray(binary_from_offsets(offsets, data)),
+        metadata,
+        schema_encoding=ROS2MSG_ENCODING,
+        message_encoding=CDR_ENCODING,
+    )
+
+
 def _synced_channels(
     imus: Mapping[str, tuple[npt.NDArray[np.int64], npt.NDArray[np.float64]]],
     epoch_ns: npt.NDArray[np.int64],
@@ -432,24 +473,12 @@ def _synced_channels(
 ) -> list[ChannelStream]:
     channels: list[ChannelStream] = []
     for imu_id, (source_index, body) in imus.items():
-        frame = pl.DataFrame(
-            {
-                "packet_counter": source_index,
-                "accel_x_mps2": body[:, 0],
-                "accel_y_mps2": body[:, 1],
-                "accel_z_mps2": body[:, 2],
-                "gyro_x_rps": body[:, 3],
-                "gyro_y_rps": body[:, 4],
-                "gyro_z_rps": body[:, 5],
-            }
-        )
         channels.append(
-            ChannelStream(
+            synced_imu_channel(
                 imu_topic(imu_id),
-                SCHEMA_SYNCED_IMU,
-                _schema_bytes(SCHEMA_SYNCED_IMU),
                 imu_sample_times_ns(body.shape[0], epoch_ns),
-                json_payloads(frame),
+                source_index,
+                body,
                 {
                     "frame": "body (x forward, y right, z down)",
                     "imu_id": imu_id,

@@ -1,7 +1,7 @@
 """MCAP writing and reading for the raw and synced contracts.
 
-The writer takes whole channels at once (numpy log times plus pre-encoded JSON
-payloads), merges them into log-time order with a stable merge (ties keep channel
+The writer takes whole channels at once (numpy log times plus pre-encoded payloads:
+JSON, or flat ROS 2 messages in CDR, see :mod:`morpinet_data.cdr`), merges them into log-time order with a stable merge (ties keep channel
 order, so output is byte-identical for identical input), and packs chunks in bulk:
 each chunk's message records are framed column-wise when it is packed (its 31-byte
 headers as a numpy structured array, interleaved with its payloads by one Arrow
@@ -16,8 +16,11 @@ and :func:`read_mcap` checks both (the metadata has no CRC of its own).
 Writes are atomic: the file is written to a temporary sibling and renamed into
 place only when complete, so a failed run leaves nothing behind.
 
-Payloads are built column-wise with polars (:func:`json_payloads`): floats are
-printed shortest-round-trip, so reading a message back gives the exact float64.
+JSON payloads are built column-wise with polars (:func:`json_payloads`): floats are
+printed shortest-round-trip, so reading a message back gives the exact float64. The
+reader parses JSON channels in bulk with polars and decodes CDR channels of a flat
+type as one numpy view of their fixed-size records (the type from the channel's
+``ros2msg`` schema).
 """
 
 from __future__ import annotations
@@ -64,13 +67,16 @@ from morpinet_data.arrow import (
     from_numpy,
 )
 from morpinet_data.atomic import atomic_output  # re-exported: the writers' atomic file
+from morpinet_data.cdr import FlatMessage, decode_flat, parse_flat_msg
 from morpinet_data.engine import usable_cpus
 from morpinet_data.errors import InputFormatError, MorpinetError
 
 __all__ = [
+    "CDR_ENCODING",
     "IMU_TOPIC_PREFIX",
     "LIBRARY",
     "MESSAGE_ENCODING",
+    "ROS2MSG_ENCODING",
     "SCHEMA_ENCODING",
     "TOPIC_RTK_FIX",
     "TOPIC_RTK_NED",
@@ -95,6 +101,8 @@ TOPIC_RTK_STATUS = "/rtk/status"
 TOPIC_RTK_NED = "/rtk/ned"
 MESSAGE_ENCODING = "json"
 SCHEMA_ENCODING = "jsonschema"
+CDR_ENCODING = "cdr"  # ROS 2 messages (flat ones: morpinet_data.cdr), schema encoding ros2msg
+ROS2MSG_ENCODING = "ros2msg"
 LIBRARY = f"morpinet-data {__version__}"
 PROFILE = ""
 
@@ -119,11 +127,15 @@ class ChannelStream:
     Attributes:
         topic: MCAP topic, e.g. ``/imu/4``.
         schema_name: schema name, e.g. ``morpinet.RawImu``.
-        schema: the JSON Schema document (bytes) stored in the file.
+        schema: the schema document (bytes) stored in the file: a JSON Schema, or
+            the ``.msg`` text of a ROS 2 message.
         log_time_ns: int64 array (N,), nanoseconds on the clock the channel
             metadata names; must be non-decreasing and non-negative.
-        payloads: N JSON-encoded messages.
+        payloads: N encoded messages.
         metadata: channel metadata (string to string), e.g. ``{"clock": "utc"}``.
+        schema_encoding: ``jsonschema`` (default) or ``ros2msg``.
+        message_encoding: ``json`` (default) or ``cdr`` (ROS 2 messages, see
+            :mod:`morpinet_data.cdr`).
     """
 
     topic: str
@@ -132,6 +144,8 @@ class ChannelStream:
     log_time_ns: npt.NDArray[np.int64]
     payloads: Sequence[bytes]
     metadata: Mapping[str, str] = field(default_factory=dict)
+    schema_encoding: str = SCHEMA_ENCODING
+    message_encoding: str = MESSAGE_ENCODING
 
     def __post_init__(self) -> None:
         n = len(self.payloads)
@@ -439,13 +453,13 @@ def _write_stream(
             sid = len(schemas) + 1
             schema_ids[ch.schema_name] = sid
             schemas.append(
-                Schema(id=sid, name=ch.schema_name, encoding=SCHEMA_ENCODING, data=ch.schema)
+                Schema(id=sid, name=ch.schema_name, encoding=ch.schema_encoding, data=ch.schema)
             )
         chans.append(
             Channel(
                 id=len(chans) + 1,
                 topic=ch.topic,
-                message_encoding=MESSAGE_ENCODING,
+                message_encoding=ch.message_encoding,
                 schema_id=schema_ids[ch.schema_name],
                 metadata=dict(ch.metadata),
             )
@@ -817,6 +831,9 @@ class _Group:
     times: list[npt.NDArray[np.int64]] = field(default_factory=list)
     owners: list[npt.NDArray[np.int64]] = field(default_factory=list)
     blobs: list[bytes] = field(default_factory=list)
+    sizes: list[npt.NDArray[np.int64]] = field(default_factory=list)  # payload bytes
+    flat: FlatMessage | None = None  # the ROS 2 type of a cdr group; None: JSON
+    schema_name: str = ""
 
 
 def _chunk_body(path: Path, rec: bytes, offset: int) -> bytes:
@@ -864,7 +881,8 @@ def _chunk_body(path: Path, rec: bytes, offset: int) -> bytes:
 def _chunk_messages(
     path: Path, f: io.BufferedReader, size: int, index: ChunkIndex, groups: Sequence[_Group]
 ) -> None:
-    """Append each group's log times, channel ids and newline-joined payloads of one chunk.
+    """Append each group's log times, channel ids, payload sizes and newline-joined
+    payloads of one chunk.
 
     Messages are located with the chunk's message indexes (numpy, no loop over
     records), checked against the chunk's own records; a file without indexes, or
@@ -914,6 +932,7 @@ def _chunk_messages(
         picked = runs.take(from_numpy(2 * np.flatnonzero(sel) + 1))
         g.times.append(times[sel])
         g.owners.append(owner[sel])
+        g.sizes.append(lens[sel] - 22)
         g.blobs.append(binary_values(picked).to_pybytes())
 
 
@@ -1001,11 +1020,14 @@ def read_topic_frames(
     One pass over the file: only chunks that index a wanted topic are read, each
     decompressed once with its CRC validated; the JSON payloads are parsed in
     bulk by polars as newline-delimited JSON, so float64 fields come back exactly
-    as written. Rows are in log-time order. ``schemas`` (topic -> column types)
-    skips type inference for known message layouts.
+    as written, and CDR payloads of a flat ROS 2 type are one numpy view of their
+    records (each checked: size, CDR header). Rows are in log-time order.
+    ``schemas`` (topic -> column types) skips type inference for known JSON message
+    layouts and, for a CDR topic, names the fields it must have (cast to those types).
 
     Raises:
-        InputFormatError: a topic does not exist, or the file is corrupt.
+        InputFormatError: a topic does not exist, the file is corrupt, or a topic's
+            messages do not fit its encoding or ``schemas``.
     """
     path = Path(path)
     by_topic: dict[str, int] = {}
@@ -1025,13 +1047,19 @@ def read_topic_frames(
                         path, None, f"no topic {topic!r} (found: {sorted(ids) or 'none'})"
                     )
                 by_topic[topic] = ids[topic]
-            # Topics with the same declared layout are parsed together.
+            # Topics with the same declared layout (JSON) or the same ROS 2 type (CDR)
+            # are parsed together.
             keyed: dict[object, _Group] = {}
             layouts: dict[int, Mapping[str, pl.DataType] | None] = {}
             for topic, cid in by_topic.items():
                 layout = (schemas or {}).get(topic)
+                flat, schema_name = _flat_type(path, topic, summary, cid)
                 key: object = tuple(layout.items()) if layout is not None else ("topic", topic)
-                keyed.setdefault(key, _Group(channels=set())).channels.add(cid)
+                if flat is not None:
+                    key = ("cdr", schema_name, tuple(flat.fields))
+                group = keyed.setdefault(key, _Group(channels=set(), flat=flat))
+                group.channels.add(cid)
+                group.schema_name = schema_name
                 layouts[cid] = layout
             groups = list(keyed.values())
             size = os.fstat(f.fileno()).st_size
@@ -1052,11 +1080,13 @@ def read_topic_frames(
             for cid in g.channels:
                 frames[topic_of[cid]] = pl.DataFrame({"log_time_ns": pl.Series([], dtype=pl.Int64)})
             continue
-        text = b"".join(g.blobs)[1:]  # each message is preceded by a newline
-        body = pl.read_ndjson(
-            io.BytesIO(text), schema=layouts[next(iter(g.channels))], infer_schema_length=None
-        )
+        layout = layouts[next(iter(g.channels))]
         t_arr, owners = np.concatenate(g.times), np.concatenate(g.owners)
+        if g.flat is not None:
+            body = _flat_frame(path, g, topic_of, layout, owners)
+        else:
+            text = b"".join(g.blobs)[1:]  # each message is preceded by a newline
+            body = pl.read_ndjson(io.BytesIO(text), schema=layout, infer_schema_length=None)
         body = body.insert_column(0, pl.Series("log_time_ns", t_arr))
         for cid in g.channels:
             frame = body.filter(pl.Series(owners == cid)) if len(g.channels) > 1 else body
@@ -1064,6 +1094,83 @@ def read_topic_frames(
                 frame = frame.sort("log_time_ns", maintain_order=True)
             frames[topic_of[cid]] = frame
     return frames
+
+
+def _flat_type(path: Path, topic: str, summary: Any, cid: int) -> tuple[FlatMessage | None, str]:
+    """The flat ROS 2 type of a ``cdr`` channel (None for ``json``) and its schema name.
+
+    Raises:
+        InputFormatError: another message encoding, or a ``cdr`` channel without a
+            ``ros2msg`` schema of a flat type (see :func:`morpinet_data.cdr.parse_flat_msg`).
+    """
+    channel = summary.channels[cid]
+    schema = summary.schemas.get(channel.schema_id)
+    name = schema.name if schema is not None else ""
+    if channel.message_encoding == MESSAGE_ENCODING:
+        return None, name
+    if channel.message_encoding != CDR_ENCODING:
+        raise InputFormatError(
+            path,
+            None,
+            f"{topic}: message encoding {channel.message_encoding!r}, expected "
+            f"{MESSAGE_ENCODING!r} or {CDR_ENCODING!r}",
+        )
+    if schema is None or schema.encoding != ROS2MSG_ENCODING:
+        raise InputFormatError(
+            path, None, f"{topic}: cdr messages without a {ROS2MSG_ENCODING!r} schema"
+        )
+    try:
+        return parse_flat_msg(schema.data.decode("utf-8")), name
+    except (UnicodeDecodeError, ValueError) as exc:
+        raise InputFormatError(path, None, f"{topic}: ros2msg schema {name!r}: {exc}") from None
+
+
+def _flat_frame(
+    path: Path,
+    g: _Group,
+    topic_of: Mapping[int, str],
+    layout: Mapping[str, pl.DataType] | None,
+    owners: npt.NDArray[np.int64],
+) -> pl.DataFrame:
+    """The CDR messages of a flat-type group as one frame of their fields (column-wise:
+    one numpy view of the fixed-size records), each checked: size, CDR header, and
+    the fields of ``layout`` (cast to its types)."""
+    assert g.flat is not None
+    size = g.flat.dtype.itemsize
+    sizes = np.concatenate(g.sizes)
+    bad = np.flatnonzero(sizes != size)
+    if bad.size:
+        raise InputFormatError(
+            path,
+            None,
+            f"{topic_of[int(owners[bad[0]])]}: a message of {int(sizes[bad[0]])} bytes; the "
+            f"flat ROS 2 type {g.schema_name!r} serializes to {size}",
+        )
+    # Each message comes after its newline byte: drop that column of the records.
+    rows = np.frombuffer(b"".join(g.blobs), np.uint8).reshape(-1, size + 1)[:, 1:]
+    try:
+        cols = decode_flat(g.flat, np.ascontiguousarray(rows).ravel())
+    except ValueError as exc:
+        topics = sorted(topic_of[c] for c in g.channels)
+        raise InputFormatError(path, None, f"{', '.join(topics)}: {exc}") from None
+    frame = pl.DataFrame(cols)
+    if layout is None:
+        return frame
+    for name, want in layout.items():
+        have = frame.schema.get(name)
+        if have is None or not (
+            have == want
+            or (have.is_integer() and want.is_integer())
+            or (have.is_float() and want.is_float())
+        ):
+            kind = dict(g.flat.fields).get(name, "no such field")
+            raise InputFormatError(
+                path,
+                None,
+                f"{g.schema_name!r}: field {name!r} ({kind}), expected {want} "
+                f"(its fields: {g.flat.names})",
+            )
+    return frame.select(pl.col(n).cast(t) for n, t in layout.items())
 
 
 def _check_counts(

@@ -17,13 +17,13 @@ for a published import). Topics (``<imu>`` is each IMU id; ``<m>`` each method:
 * ``/eval/<imu>`` and ``/eval/fused`` (``morpinet.EvalWindow``): per-window numbers for
   the Plot panel: D-Net and GT distance (m), heading and GT heading (rad, from East
   toward North), heading error (rad, wrapped), each method's position error (m);
-* ``/imu/<imu>`` (``morpinet.SyncedImu``): the IMU stream the methods used, copied from
-  the synced MCAP (gyro z for the Plot panel).
+* ``/imu/<imu>`` (``morpinet_msgs/msg/SyncedImu``, CDR): the IMU stream the methods used,
+  copied from the synced MCAP (gyro z for the Plot panel).
 
 Positions: horizontal, ``ned`` frame about the recording's NED origin (``z`` = 0 for
 every track: the evaluation is 2D); all paths start at the first window's start.
 Written with the project's MCAP writer (:func:`morpinet_data.mcap_io.write_mcap`),
-JSON messages with their schemas embedded.
+JSON messages (the IMU stream: CDR) with their schemas embedded.
 """
 
 from __future__ import annotations
@@ -37,6 +37,7 @@ import numpy.typing as npt
 import polars as pl
 
 from morpinet_data import __version__
+from morpinet_data.contracts import SYNCED_IMU_CHANNELS, synced_imu_channel
 from morpinet_data.foxglove import (
     frame_transform,
     pose_payloads,
@@ -251,17 +252,15 @@ def _imu_channels(
     if not topics:
         return []
     frames = read_topic_frames(synced_path, topics)
-    schema = _json_schema(load_schema("morpinet.SyncedImu"))
     out = []
     for t in topics:
         f = frames[t]
         out.append(
-            ChannelStream(
+            synced_imu_channel(
                 t,
-                "morpinet.SyncedImu",
-                schema,
                 f["log_time_ns"].to_numpy(),
-                json_payloads(f.drop("log_time_ns")),
+                f["packet_counter"].to_numpy(),
+                f.select(SYNCED_IMU_CHANNELS).to_numpy(),
                 contents.topics[t][1],
             )
         )

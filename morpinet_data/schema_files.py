@@ -1,4 +1,5 @@
-"""The JSON Schemas shipped as package data (``morpinet_data/schemas/<name>.json``).
+"""The schemas shipped as package data: JSON Schemas (``morpinet_data/schemas/<name>.json``)
+and ROS 2 message definitions (``morpinet_data/schemas/<pkg>/msg/<Type>.msg``).
 
 Kept apart from :mod:`morpinet_data.contracts` so that validating a pipeline or a
 record (``plan``, ``records``) reads its schema without importing polars or mcap.
@@ -11,7 +12,7 @@ from functools import cache
 from importlib import resources
 from typing import Any
 
-__all__ = ["load_schema", "schema_bytes", "schema_names"]
+__all__ = ["load_schema", "msg_bytes", "schema_bytes", "schema_names"]
 
 
 @cache
@@ -22,6 +23,19 @@ def schema_bytes(name: str) -> bytes:
         return res.read_bytes()
     except OSError as exc:
         raise FileNotFoundError(f"schema {name}: cannot read {res} ({exc.strerror})") from None
+
+
+@cache
+def msg_bytes(name: str) -> bytes:
+    """The ``.msg`` text of the ROS 2 message type ``name`` (``pkg/msg/Type``), shipped as
+    ``morpinet_data/schemas/pkg/msg/Type.msg`` (a ``ros2msg`` schema record embeds it)."""
+    res = resources.files("morpinet_data").joinpath("schemas", f"{name}.msg")
+    try:
+        return res.read_bytes()
+    except OSError as exc:
+        raise FileNotFoundError(
+            f"message type {name}: cannot read {res} ({exc.strerror})"
+        ) from None
 
 
 def schema_names() -> list[str]:

@@ -13,6 +13,7 @@ from __future__ import annotations
 import gzip
 import json
 import os
+import re
 import shutil
 import subprocess
 from pathlib import Path
@@ -24,14 +25,20 @@ from mcap.reader import NonSeekingReader, make_reader
 from typer.testing import CliRunner
 
 from morpinet_data.cli import app
-from morpinet_data.contracts import read_raw, read_synced, write_published_mcap, write_raw_mcap
+from morpinet_data.contracts import (
+    SYNCED_IMU_CHANNELS,
+    read_raw,
+    read_synced,
+    write_published_mcap,
+    write_raw_mcap,
+)
 from morpinet_data.evaluate import EvalConfig, _recording
 from morpinet_data.ingest.dot_csv import read_dot_csv
 from morpinet_data.ingest.published import load_published
 from morpinet_data.ingest.rtk import read_rtk_log
 from morpinet_data.ingest.rtk_nmea import nmea_checksums
 from morpinet_data.ingest.rtk_pos import write_pos
-from morpinet_data.mcap_io import read_mcap
+from morpinet_data.mcap_io import read_mcap, read_topic_frame
 from morpinet_data.nav.dnet import load_state_dict_file
 from morpinet_data.nav.stream import dnet_predictor, navigate
 from morpinet_data.pipeline import load_pipeline
@@ -155,12 +162,29 @@ def test_every_mcap_reads_in_foxglove_s_reader(built, tmp_path, data_root):
     write_published_mcap(pub, load_published(data_root, "g"))
     paths = [*sorted(built.rglob("*.mcap")), pub]
     assert len(paths) >= 4
+    decoded = 0
     for path, got in zip(paths, _typescript_read(paths), strict=True):
         ours = read_mcap(path)
         assert got["errors"] == [], (path.name, got["errors"])
         assert got["topics"] == {t: n for t, (_, _, n) in ours.topics.items() if n}, path
         assert got["stream_messages"] == sum(n for _, _, n in ours.topics.values()) > 0
         assert got["metadata"] == list(ours.metadata), path
+        # The CDR channels (the synced IMU streams) as Foxglove's own ROS 2 decoder
+        # (@foxglove/rosmsg2-serialization) reads them: every message, the same values.
+        with open(path, "rb") as f:
+            summary = make_reader(f).get_summary()
+        cdr = {c.topic for c in summary.channels.values() if c.message_encoding == "cdr"}
+        assert set(got["decoded"]) == cdr, path
+        for topic, dec in got["decoded"].items():
+            frame = read_topic_frame(path, topic)
+            assert dec["count"] == frame.height and dec["trailing"] == 0
+            for row, js in ((0, dec["first"]), (-1, dec["last"])):
+                want = frame.drop("log_time_ns").row(row, named=True)
+                assert {k: int(v) if k == "packet_counter" else v for k, v in js.items()} == want
+            for col in SYNCED_IMU_CHANNELS:
+                assert dec["sums"][col] == pytest.approx(frame[col].sum(), rel=1e-9, abs=1e-9)
+            decoded += 1
+    assert decoded >= 4  # the synced and results files of the sample, the published import
 
 
 def test_results_tracks_equal_the_metrics(built):
@@ -305,8 +329,13 @@ def test_shipped_layout_names_only_what_make_evaluate_writes(built, repo_root):
     fields: dict[str, set[str]] = {}
     with open(path, "rb") as f:
         wanted = sorted({t for t, _ in refs if t in topics})
-        for _, ch, m in make_reader(f).iter_messages(topics=wanted):
-            fields.setdefault(ch.topic, set()).update(json.loads(m.data))
+        ros2 = pytest.importorskip("mcap_ros2.decoder").DecoderFactory()  # the dev extra
+        for schema, ch, m in make_reader(f).iter_messages(topics=wanted):
+            if ch.message_encoding == "cdr":  # the IMU stream, decoded by mcap-ros2-support
+                decoded = ros2.decoder_for("cdr", schema)(m.data)
+                fields.setdefault(ch.topic, set()).update(decoded.__slots__)
+            else:
+                fields.setdefault(ch.topic, set()).update(json.loads(m.data))
     for topic, field in refs:
         assert topic in topics, f"layout names {topic}, not in {path.name}"
         if field:
@@ -405,5 +434,10 @@ def test_navigate_cli(built, tmp_path, validators):
     )
     assert r.exit_code == 1, r.output
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
-    assert len(lines) == 1 and lines[0].startswith(f"error: {damaged}: corrupt MCAP"), r.stderr
+    # zstd refuses the frame, or it decodes and the chunk's CRC refuses the records
+    # (which, depends on what the flipped bytes hit).
+    assert len(lines) == 1 and re.match(
+        rf"error: {re.escape(str(damaged))}: (corrupt MCAP|chunk at offset \d+: CRC mismatch)",
+        lines[0],
+    ), r.stderr
     assert not bad.exists() and not list(tmp_path.glob(".bad.mcap*"))

@@ -15,10 +15,13 @@ import numpy as np
 import pyarrow.dataset as pads
 import pytest
 import yaml
+from mcap.reader import make_reader
 
 ray = pytest.importorskip("ray")
+DecoderFactory = pytest.importorskip("mcap_ros2.decoder").DecoderFactory
 
 from morpinet_data.contracts import (  # noqa: E402
+    SCHEMA_SYNCED_IMU,
     SYNCED_IMU_CHANNELS,
     read_synced,
     write_published_mcap,
@@ -72,13 +75,19 @@ def test_ray_read_mcap_gives_the_project_readers_imu_values(build):
     rows = ds.to_pandas()
     imu = rows[rows["topic"] == "/imu/4"].sort_values("log_time")
     assert len(imu) == ours.imu["4"].shape[0] == 12 * ours.epoch_ns.size
-    assert set(imu["message_encoding"]) == {"json"}
-    assert set(imu["schema_name"]) == {"morpinet.SyncedImu"}
-    data = imu["data"].tolist()
-    values = np.array([[d[c] for c in SYNCED_IMU_CHANNELS] for d in data])
+    # Ray decodes JSON only: the CDR IMU messages come as their bytes, 60 each, which
+    # one numpy view (or mcap-ros2-support, as here) decodes.
+    assert set(imu["message_encoding"]) == {"cdr"}
+    imu_schemas = set(imu["schema_name"])
+    assert imu_schemas == {SCHEMA_SYNCED_IMU}
+    with open(path, "rb") as f:
+        schemas = make_reader(f).get_summary().schemas.values()
+    decode = DecoderFactory().decoder_for("cdr", next(s for s in schemas if s.name in imu_schemas))
+    data = [decode(b) for b in imu["data"].tolist()]
+    values = np.array([[getattr(d, c) for c in SYNCED_IMU_CHANNELS] for d in data])
     np.testing.assert_array_equal(values, ours.imu["4"])
     np.testing.assert_array_equal(imu["log_time"].to_numpy(), ours.imu_time_ns["4"])
-    np.testing.assert_array_equal([d["packet_counter"] for d in data], ours.source_index["4"])
+    np.testing.assert_array_equal([d.packet_counter for d in data], ours.source_index["4"])
     ned = rows[rows["topic"] == "/rtk/ned"].sort_values("log_time")
     np.testing.assert_array_equal(
         np.array([[d["north_m"], d["east_m"], d["down_m"]] for d in ned["data"]]), ours.ned_m

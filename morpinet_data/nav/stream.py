@@ -365,10 +365,13 @@ def _usable_spans(
 
 
 def _messages(path: Path, topics: set[str]) -> Iterator[tuple[str, int, dict[str, Any]]]:
-    """(topic, log time ns, decoded JSON) of every message of ``topics``, in log-time order.
+    """(topic, log time ns, decoded message) of every message of ``topics``, in log-time
+    order: JSON objects, and flat ROS 2 messages in CDR (the synced IMU channels) as
+    field name -> value.
 
     Raises:
-        InputFormatError: a corrupt chunk (CRC, compression) or a message that is not JSON.
+        InputFormatError: a corrupt chunk (CRC, compression), a JSON message that is not
+            an object, or a CDR message that does not fit its channel's flat type.
     """
     import struct
 
@@ -376,17 +379,30 @@ def _messages(path: Path, topics: set[str]) -> Iterator[tuple[str, int, dict[str
     from mcap.exceptions import McapError
     from mcap.reader import make_reader
 
+    from morpinet_data.cdr import FlatMessage, parse_flat_msg
+
+    flat: dict[int, FlatMessage] = {}
     with open(path, "rb") as f:
         reader = make_reader(f, validate_crcs=True)
         it = reader.iter_messages(topics=sorted(topics), log_time_order=True)
         while True:
             try:
-                _, channel, message = next(it)
-                msg = json.loads(message.data)
+                schema, channel, message = next(it)
             except StopIteration:
                 return
             except (McapError, struct.error, zstandard.ZstdError, ValueError, EOFError) as exc:
                 raise InputFormatError(path, None, f"corrupt MCAP ({exc})") from None
+            try:
+                if channel.message_encoding == "cdr":
+                    if channel.id not in flat:
+                        if schema is None or schema.encoding != "ros2msg":
+                            raise ValueError("cdr messages without a ros2msg schema")
+                        flat[channel.id] = parse_flat_msg(schema.data.decode("utf-8"))
+                    msg = flat[channel.id].decode_one(message.data)
+                else:
+                    msg = json.loads(message.data)
+            except ValueError as exc:
+                raise InputFormatError(path, None, f"{channel.topic}: {exc}") from None
             if not isinstance(msg, dict):
                 raise InputFormatError(path, None, f"{channel.topic}: message is not a JSON object")
             yield channel.topic, message.log_time, msg
