@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from functools import cache
 from importlib import resources
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -34,7 +35,7 @@ import polars as pl
 
 from morpinet_data import __version__
 from morpinet_data.arrow import binary_from_offsets
-from morpinet_data.cdr import FlatMessage, encode_flat, parse_flat_msg
+from morpinet_data.cdr import FlatMessage, decode_flat, encode_flat, parse_flat_msg
 from morpinet_data.errors import InputFormatError, reads_file
 from morpinet_data.ingest.dot_csv import DotExport
 from morpinet_data.ingest.published import SAMPLES_PER_EPOCH, PublishedTrajectory
@@ -64,13 +65,16 @@ __all__ = [
     "CONTRACT_VERSION",
     "SCHEMA_DIR",
     "SCHEMA_NAMES",
+    "SCHEMA_SYNCED_IMU",
     "SYNCED_IMU_CHANNELS",
+    "SYNCED_ZSTD_LEVEL",
     "EncodedExport",
     "EncodedFixes",
     "PublishedArrays",
     "RawImuStream",
     "RawRecording",
     "SyncedRecording",
+    "decode_synced_imu",
     "encode_export",
     "encode_fixes",
     "file_record",
@@ -83,6 +87,8 @@ __all__ = [
     "read_synced",
     "schema_names",
     "sha256_file",
+    "synced_imu_channel",
+    "synced_imu_type",
     "write_encoded_raw_mcap",
     "write_published_mcap",
     "write_raw_mcap",
@@ -96,6 +102,11 @@ SCHEMA_RAW_IMU = "morpinet.RawImu"
 # The synced IMU stream is a flat ROS 2 message in CDR (morpinet_data.cdr): 60 bytes a
 # sample, encoded and decoded as one numpy array (the JSON of v1 cost most of the import).
 SCHEMA_SYNCED_IMU = "morpinet_msgs/msg/SyncedImu"
+# The synced files' chunk compression: most of their bytes are the IMU channels' float64
+# values, which zstd barely shrinks (level 1: 0.68 of the chunk bytes on r); fast level -3
+# writes them in about half the CPU for 12% larger files (0.76; paired runs of the paper's
+# windows process, median 0.92x the wall time).
+SYNCED_ZSTD_LEVEL = -3
 SCHEMA_LOCATION_FIX = "foxglove.LocationFix"
 SCHEMA_RTK_STATUS = "morpinet.RtkStatus"
 SCHEMA_RTK_NED = "morpinet.RtkNed"
@@ -436,6 +447,26 @@ def synced_imu_type() -> FlatMessage:
     return parse_flat_msg(msg_bytes(SCHEMA_SYNCED_IMU).decode())
 
 
+def decode_synced_imu(payloads: Sequence[bytes]) -> dict[str, npt.NDArray[Any]]:
+    """Synced ``/imu/<ID>`` messages as they come from a generic MCAP reader (each one's
+    60 CDR bytes, e.g. the ``data`` column of ``ray.data.read_mcap``) -> field name ->
+    (N,) values: ``packet_counter`` int64, ``accel_*_mps2`` and ``gyro_*_rps`` float64,
+    body frame (x forward, y right, z down).
+
+    Raises:
+        ValueError: a message of another size, or not little-endian CDR.
+    """
+    msg = synced_imu_type()
+    sizes = np.fromiter(map(len, payloads), np.int64, len(payloads))
+    bad = np.flatnonzero(sizes != msg.dtype.itemsize)
+    if bad.size:
+        raise ValueError(
+            f"message {int(bad[0])}: {int(sizes[bad[0]])} bytes, expected "
+            f"{msg.dtype.itemsize} ({SCHEMA_SYNCED_IMU} in CDR)"
+        )
+    return decode_flat(msg, b"".join(payloads))
+
+
 def synced_imu_channel(
     topic: str,
     log_time_ns: npt.NDArray[np.int64],
@@ -641,6 +672,7 @@ def write_published_mcap(
         channels,
         [("recording", meta), ("ingest_report", report)],
         compress_threads=compress_threads,
+        zstd_level=SYNCED_ZSTD_LEVEL,
     )
 
 
@@ -717,6 +749,7 @@ def write_synced_mcap(
         out,
         channels,
         [("recording", meta), ("ingest_report", ingest), ("sync_report", report_meta)],
+        zstd_level=SYNCED_ZSTD_LEVEL,
     )
 
 

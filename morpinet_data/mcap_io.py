@@ -349,6 +349,7 @@ def _packed_chunks(
     starts: Sequence[int],
     ends: Sequence[int],
     compress_threads: int | None = None,
+    zstd_level: int = 1,
 ) -> Iterator[tuple[bytes, int, int]]:
     """(zstd frame, CRC32 and size of the body) of each chunk, in order, framed and
     compressed in threads (Arrow's gather, zstd and crc32 release the GIL):
@@ -356,12 +357,17 @@ def _packed_chunks(
     1: in the calling thread).
 
     Each chunk is compressed on its own, so the bytes do not depend on the number
-    of threads: the output stays deterministic. Level 1 with a 4096-entry match
-    table (``hash_log`` 12, level 1's is 14): on these JSON chunks 13-15% less CPU and
-    0-1% smaller frames (the table stays in the L1/L2 cache); decoding is unaffected.
-    The threads run at most a few chunks ahead of the writer.
+    of threads: the output stays deterministic. Level 1 (the default) with a
+    4096-entry match table (``hash_log`` 12, level 1's is 14): on JSON chunks 13-15%
+    less CPU and 0-1% smaller frames (the table stays in the L1/L2 cache); a
+    negative ``zstd_level`` is one of zstd's fast levels as they are. Decoding is
+    unaffected. The threads run at most a few chunks ahead of the writer.
     """
-    params = zstandard.ZstdCompressionParameters.from_level(1, hash_log=12)
+    params = (
+        zstandard.ZstdCompressionParameters.from_level(zstd_level, hash_log=12)
+        if zstd_level >= 1
+        else zstandard.ZstdCompressionParameters.from_level(zstd_level)
+    )
 
     def one(ab: tuple[int, int]) -> tuple[bytes, int, int]:
         body = messages.body(*ab)
@@ -392,6 +398,7 @@ def write_mcap(
     metadata: Sequence[tuple[str, Mapping[str, str]]] = (),
     chunk_bytes: int = _DEFAULT_CHUNK_BYTES,
     compress_threads: int | None = None,
+    zstd_level: int = 1,
 ) -> str:
     """Write ``channels`` and ``metadata`` records to ``path`` atomically.
 
@@ -400,14 +407,15 @@ def write_mcap(
     in its channel. Output is deterministic: the same input gives the same bytes,
     whatever ``compress_threads`` (threads compressing the chunks; default up to 4,
     as many as the process may use; 1 for a caller that already runs one writer per
-    core, where more threads would only take turns).
+    core, where more threads would only take turns). ``zstd_level``: the chunks'
+    compression level (1; negative: zstd's fast levels, see :func:`_packed_chunks`).
 
     Returns:
         the hex sha256 of the file's bytes, hashed as they are written (no re-read).
     """
     with atomic_output(path) as f:
         hashed = _HashingWriter(f)
-        _write_stream(hashed, channels, metadata, chunk_bytes, compress_threads)  # type: ignore[arg-type]
+        _write_stream(hashed, channels, metadata, chunk_bytes, compress_threads, zstd_level)  # type: ignore[arg-type]
     return hashed.sha256.hexdigest()
 
 
@@ -431,6 +439,7 @@ def _write_stream(
     metadata: Sequence[tuple[str, Mapping[str, str]]],
     chunk_bytes: int,
     compress_threads: int | None = None,
+    zstd_level: int = 1,
 ) -> None:
     rb = RecordBuilder()
     crc = 0
@@ -445,13 +454,16 @@ def _write_stream(
     emit(_MAGIC)
     emit(_record(rb, Header(profile=PROFILE, library=LIBRARY)))
 
-    schema_ids: dict[str, int] = {}
+    # One Schema record per distinct (name, encoding, document): channels of one type
+    # share it; the same name with another document gets a record of its own.
+    schema_ids: dict[tuple[str, str, bytes], int] = {}
     schemas: list[Schema] = []
     chans: list[Channel] = []
     for ch in channels:
-        if ch.schema_name not in schema_ids:
+        key = (ch.schema_name, ch.schema_encoding, bytes(ch.schema))
+        if key not in schema_ids:
             sid = len(schemas) + 1
-            schema_ids[ch.schema_name] = sid
+            schema_ids[key] = sid
             schemas.append(
                 Schema(id=sid, name=ch.schema_name, encoding=ch.schema_encoding, data=ch.schema)
             )
@@ -460,7 +472,7 @@ def _write_stream(
                 id=len(chans) + 1,
                 topic=ch.topic,
                 message_encoding=ch.message_encoding,
-                schema_id=schema_ids[ch.schema_name],
+                schema_id=schema_ids[key],
                 metadata=dict(ch.metadata),
             )
         )
@@ -491,7 +503,7 @@ def _write_stream(
     ends = np.concatenate([bounds, [total]]) if total else np.zeros(0, np.int64)
 
     chunk_indexes: list[ChunkIndex] = []
-    packed = _packed_chunks(messages, starts.tolist(), ends.tolist(), compress_threads)
+    packed = _packed_chunks(messages, starts.tolist(), ends.tolist(), compress_threads, zstd_level)
     for a, b, (compressed, body_crc, body_size) in zip(
         starts.tolist(), ends.tolist(), packed, strict=True
     ):

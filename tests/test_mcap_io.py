@@ -186,6 +186,17 @@ def test_small_chunks_hold_every_message_in_merged_order(tmp_path, export_g4):
         again = tmp_path / f"threads{threads}.mcap"
         write_mcap(again, chans, chunk_bytes=700, compress_threads=threads)
         assert again.read_bytes() == out.read_bytes(), threads
+    # A fast zstd level (the synced files'): other frames, the same records read back.
+    fast = tmp_path / "fast.mcap"
+    write_mcap(fast, chans, chunk_bytes=700, zstd_level=-3)
+    assert fast.read_bytes() != out.read_bytes()
+    with open(fast, "rb") as f:
+        reader = make_reader(f, validate_crcs=True)
+        again_got = [
+            (m.log_time, c.topic, m.sequence, m.data)
+            for _, c, m in reader.iter_messages(log_time_order=False)
+        ]
+    assert again_got == got
 
 
 def test_json_payloads_round_trip_floats_exactly():

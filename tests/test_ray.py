@@ -23,6 +23,7 @@ DecoderFactory = pytest.importorskip("mcap_ros2.decoder").DecoderFactory
 from morpinet_data.contracts import (  # noqa: E402
     SCHEMA_SYNCED_IMU,
     SYNCED_IMU_CHANNELS,
+    decode_synced_imu,
     read_synced,
     write_published_mcap,
 )
@@ -88,6 +89,18 @@ def test_ray_read_mcap_gives_the_project_readers_imu_values(build):
     np.testing.assert_array_equal(values, ours.imu["4"])
     np.testing.assert_array_equal(imu["log_time"].to_numpy(), ours.imu_time_ns["4"])
     np.testing.assert_array_equal([d.packet_counter for d in data], ours.source_index["4"])
+    # The project's decoder of those bytes, as a Ray batch transform (README).
+    cols = (
+        ds.filter(lambda r: r["topic"] == "/imu/4")
+        .map_batches(
+            lambda b: {"log_time": b["log_time"], **decode_synced_imu(list(b["data"]))},
+            batch_format="numpy",
+        )
+        .to_pandas()
+        .sort_values("log_time")
+    )
+    np.testing.assert_array_equal(cols[list(SYNCED_IMU_CHANNELS)].to_numpy(), ours.imu["4"])
+    np.testing.assert_array_equal(cols["packet_counter"].to_numpy(), ours.source_index["4"])
     ned = rows[rows["topic"] == "/rtk/ned"].sort_values("log_time")
     np.testing.assert_array_equal(
         np.array([[d["north_m"], d["east_m"], d["down_m"]] for d in ned["data"]]), ours.ned_m
