@@ -73,9 +73,11 @@ JOBS ?= $(or $(patsubst -j%,%,$(filter -j%,$(MAKEFLAGS))),2)
 # or the cluster at RAY_ADDRESS. Needs the scale extra (pip install -e '.[scale]').
 ENGINE ?= local
 export MORPINET_ENGINE := $(ENGINE)
+# `morpinet-data plan` through its lean entry (no typer, rich or numpy: ~0.15 s less per
+# fresh build; the same output and errors, tested).
 $(PLAN): $(PIPELINE_FILE) | $(STAMP)
 	@mkdir -p $(@D)
-	$(CLI) plan $< --data "$(DATA)" --stamps $(@D) > $@.tmp && mv $@.tmp $@
+	$(PY) -m morpinet_data.plan $< --data "$(DATA)" --stamps $(@D) > $@.tmp && mv $@.tmp $@
 # Written by `plan` only when the hashed sections change (no recipe of their own).
 $(BUILD)/pipelines/%.sha256: ;
 ifneq ($(filter dataset evaluate train ingest sync import $(BUILD)/%,$(or $(MAKECMDGOALS),help)),)

@@ -27,13 +27,16 @@ if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
 import numpy as np  # noqa: E402
-import pyarrow.parquet as pq  # noqa: E402
 
 from morpinet_data.atomic import atomic_output  # noqa: E402
 from morpinet_data.contracts import SyncedRecording, imu_sample_times_ns, published_arrays  # noqa: E402
 from morpinet_data.ingest.published import load_published  # noqa: E402
 from morpinet_data.pipeline import Pipeline, load_pipeline  # noqa: E402
-from morpinet_data.windows import recording_windows, window_table  # noqa: E402
+from morpinet_data.windows import (  # noqa: E402
+    recording_windows,
+    window_table,
+    write_windows_parquet,
+)
 
 
 def synced_from_npy(root: Path, name: str) -> SyncedRecording:
@@ -64,13 +67,7 @@ def build(pipe: Pipeline, root: Path, out: Path) -> int:
         w = recording_windows(synced, rec.split, pipe.windows, pipe.cleaning)
         table = window_table(rec, synced, w, pipe.windows)
         with atomic_output(out / "windows" / f"{rec.slug}.parquet") as f:
-            pq.write_table(
-                table,
-                f,
-                compression="zstd",
-                use_dictionary=["recording", "imu", "split"],
-                write_statistics=True,
-            )
+            write_windows_parquet(table, f)  # the project's own Parquet settings
         rows += table.num_rows
     return rows
 

@@ -428,12 +428,15 @@ def plan(
     project: Path | None = None,
 ) -> str:
     """The make rules that build a pipeline's dataset; ``stamps``: also write its stamps."""
-    from morpinet_data.plan import make_fragment, write_stamps
+    from morpinet_data.pipeline import Pipeline
+    from morpinet_data.plan import make_fragment, plan_text, write_stamps
 
-    pipe = _pipeline(pipeline, data)
+    root = (project or Path.cwd()).resolve()
+    if not isinstance(pipeline, Pipeline):
+        return plan_text(Path(pipeline), data, stamps, root)
     if stamps is not None:
-        write_stamps(pipe, Path(stamps))
-    return make_fragment(pipe, (project or Path.cwd()).resolve())
+        write_stamps(pipeline, Path(stamps))
+    return make_fragment(pipeline, root)
 
 
 # ---------------------------------------------------------------------------

@@ -29,8 +29,12 @@ from typing import Any
 import yaml
 
 from morpinet_data.errors import MorpinetError, PipelineError
-from morpinet_data.ingest.published import SAMPLES_PER_EPOCH, published_files, published_layout
-from morpinet_data.train import TrainConfig
+from morpinet_data.ingest.published_layout import (
+    SAMPLES_PER_EPOCH,
+    published_files,
+    published_layout,
+)
+from morpinet_data.train_config import TrainConfig
 
 __all__ = [
     "PROTOCOLS",

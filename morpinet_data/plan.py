@@ -29,7 +29,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from morpinet_data.ingest.published import published_layout
+from morpinet_data.ingest.published_layout import published_layout
 from morpinet_data.layout import BuildLayout
 from morpinet_data.pipeline import Pipeline
 
@@ -110,3 +110,57 @@ def write_stamps(pipe: Pipeline, folder: Path) -> list[Path]:
             path.write_text(digest + "\n")
             written.append(path)
     return written
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m morpinet_data.plan PIPELINE [--data ROOT] [--stamps DIR]``: what
+    ``morpinet-data plan`` prints and writes, with the same one-line errors (exit 1).
+
+    The Makefile's entry: it imports only the pipeline's modules (no typer, rich or
+    numpy: 0.2-0.3 s less per fresh ``make dataset``). The CLI verb stays the
+    documented one; both call :func:`morpinet_data.api.plan`'s steps in the same order.
+    """
+    import argparse
+    import os
+    import sys
+
+    ap = argparse.ArgumentParser(
+        prog="python -m morpinet_data.plan",
+        description="Print the Makefile rules that build a pipeline's dataset "
+        "(the Makefile's entry of `morpinet-data plan`).",
+    )
+    ap.add_argument("pipeline", type=Path, help="A pipeline definition, e.g. pipelines/paper.yaml.")
+    ap.add_argument("--data", type=Path, default=None, help="The public dataset root.")
+    ap.add_argument("--stamps", type=Path, default=None, help="Also write the stamps here.")
+    args = ap.parse_args(argv)
+    try:
+        text = plan_text(args.pipeline, args.data, args.stamps, Path.cwd().resolve())
+    except Exception as exc:  # the CLI's boundary, imported only when something failed
+        from morpinet_data.boundary import ENV_DEBUG, error_lines
+
+        if os.environ.get(ENV_DEBUG, "").strip().lower() in ("1", "true", "yes", "on"):
+            import traceback
+
+            traceback.print_exception(exc, file=sys.stderr)
+        for line in error_lines(exc, str(args.pipeline)):
+            sys.stderr.write(f"error: {line}\n")
+        return 1
+    sys.stdout.write(text)
+    return 0
+
+
+def plan_text(pipeline: Path, data: Path | None, stamps: Path | None, project: Path) -> str:
+    """The make rules of the pipeline file ``pipeline`` (its sources checked under
+    ``data``); ``stamps``: also write its stamps there (:func:`write_stamps`)."""
+    from morpinet_data.errors import need_file
+    from morpinet_data.pipeline import load_pipeline
+
+    need_file(Path(pipeline), "pipeline file")
+    pipe = load_pipeline(Path(pipeline), data_root=data if data and str(data) else None)
+    if stamps is not None:
+        write_stamps(pipe, Path(stamps))
+    return make_fragment(pipe, project)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -214,6 +214,38 @@ def test_sync_refuses_a_raw_file_that_is_not_raw(tmp_path, data_root):
     assert r.exit_code == 1 and "--report must end in .json" in r.stderr
 
 
+@pytest.mark.parametrize("pipeline", ["paper", "sample", "missing", "bad"])
+def test_the_makefile_s_lean_plan_entry_is_the_plan_verb(tmp_path, repo_root, data_root, pipeline):
+    """``python -m morpinet_data.plan`` (the Makefile's): the verb's stdout, stamps, error
+    lines and exit status, in a process that imports no typer, rich or numpy."""
+    path = {
+        "missing": str(tmp_path / "none.yaml"),
+        "bad": str(tmp_path / "bad.yaml"),
+    }.get(pipeline, f"pipelines/{pipeline}.yaml")
+    (tmp_path / "bad.yaml").write_text("name: x\nrecordings: [{name: h, source: nope}]\n")
+    runs = {}
+    for how, cmd in (
+        ("verb", [sys.executable, "-m", "morpinet_data", "plan"]),
+        ("lean", [sys.executable, "-m", "morpinet_data.plan"]),
+    ):
+        stamps = tmp_path / how
+        args = [path, "--data", str(data_root), "--stamps", str(stamps)]
+        r = subprocess.run([*cmd, *args], cwd=repo_root, capture_output=True, text=True)
+        found = (
+            sorted((p.name, p.read_bytes()) for p in stamps.glob("*")) if stamps.is_dir() else []
+        )
+        runs[how] = (r.returncode, r.stdout, r.stderr, found)
+    assert runs["lean"] == runs["verb"]
+    code, out, err, stamps = runs["lean"]
+    if pipeline in ("paper", "sample"):
+        assert code == 0 and "DATASET_" in out and len(stamps) == 2 and not err
+    else:
+        assert code == 1 and not out and err.startswith("error: ") and err.count("\n") >= 1
+    probe = "import sys, morpinet_data.plan; print(sorted({'typer', 'rich', 'numpy'} & set(sys.modules)))"
+    r = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True)
+    assert r.stdout.strip() == "[]"
+
+
 def test_plan_and_windows_verbs(tmp_path, repo_root, data_root, monkeypatch):
     monkeypatch.chdir(repo_root)
     r = _run("plan", "pipelines/paper.yaml", "--data", str(data_root))

@@ -18,19 +18,27 @@ import numpy as np
 import numpy.typing as npt
 
 from morpinet_data.errors import InputFormatError, MorpinetError, error_detail
+from morpinet_data.ingest.published_layout import (
+    CROP_PREFIX,
+    SAMPLES_PER_EPOCH,
+    list_trajectories,
+    published_files,
+    published_layout,
+    syncdata_dir,
+    synced_is_current,
+)
 
 __all__ = [
+    "CROP_PREFIX",
     "SAMPLES_PER_EPOCH",
     "PublishedTrajectory",
     "list_trajectories",
     "load_published",
     "published_files",
     "published_layout",
+    "syncdata_dir",
     "synced_is_current",
 ]
-
-SAMPLES_PER_EPOCH = 12
-CROP_PREFIX = "morpi_train/"
 
 
 @dataclass(frozen=True)
@@ -48,24 +56,6 @@ class PublishedTrajectory:
     imu: dict[str, npt.NDArray[np.float64]]
     ned_m: npt.NDArray[np.float64]
     files: list[Path]
-
-
-def _syncdata(root: Path) -> Path:
-    root = Path(root)
-    for cand in (root / "dataset" / "syncdata", root / "syncdata", root):
-        if (cand / "rtk").is_dir():
-            return cand
-    raise MorpinetError(
-        f"{root}: not the public MoRPINet dataset (expected dataset/syncdata/rtk/ned_<traj>.npy)"
-    )
-
-
-def list_trajectories(root: Path) -> list[str]:
-    """Every trajectory with an RTK file, periodic ones first, then the gain crops."""
-    sd = _syncdata(root)
-    names = sorted(p.stem[4:] for p in (sd / "rtk").glob("ned_*.npy"))
-    crops = sorted(p.stem[4:] for p in (sd / "morpi_train" / "rtk").glob("ned_*.npy"))
-    return names + [CROP_PREFIX + c for c in crops]
 
 
 def _load(path: Path, cols: int, check_values: bool = True) -> npt.NDArray[np.float64]:
@@ -87,44 +77,6 @@ def _load(path: Path, cols: int, check_values: bool = True) -> npt.NDArray[np.fl
     return out
 
 
-def published_layout(name: str) -> tuple[str, str]:
-    """(RTK file, IMU file glob) of a trajectory, relative to the ``syncdata`` folder.
-
-    ``g`` -> ``rtk/ned_g.npy``, ``imu/IMU_g_*.npy``; a gain crop ``morpi_train/j`` ->
-    ``morpi_train/rtk/ned_j.npy``, ``morpi_train/imu/IMU_j.npy`` (one IMU, no id).
-    """
-    crop = name.startswith(CROP_PREFIX)
-    traj = name[len(CROP_PREFIX) :] if crop else name
-    base = "morpi_train/" if crop else ""
-    return f"{base}rtk/ned_{traj}.npy", f"{base}imu/IMU_{traj}{'' if crop else '_*'}.npy"
-
-
-def published_files(root: Path, name: str) -> tuple[Path, dict[str, Path]]:
-    """The RTK file (may not exist) and the IMU files by id (may be none) of a trajectory."""
-    sd = _syncdata(root)
-    rtk_rel, imu_glob = published_layout(name)
-    found = sorted(sd.glob(imu_glob))
-    if name.startswith(CROP_PREFIX):
-        imus = {"1": found[0]} if found else {}
-    else:
-        imus = {p.stem.rsplit("_", 1)[1]: p for p in found}
-    return sd / rtk_rel, imus
-
-
-def synced_is_current(sources: list[Path], target: Path) -> bool:
-    """Whether the synced MCAP ``target`` exists and is no older than every source array.
-
-    The rule of ``import-published --out-dir`` (and of ``windows --import-published``):
-    a trajectory is imported again only when ``target`` is missing or older than one of
-    its ``sources`` (modification times, as make compares them).
-    """
-    target = Path(target)
-    if not target.exists():
-        return False
-    newest = max(Path(p).stat().st_mtime for p in sources)
-    return target.stat().st_mtime >= newest
-
-
 def load_published(root: Path, name: str, check_values: bool = True) -> PublishedTrajectory:
     """Load one trajectory's synced arrays and check the 12-samples-per-epoch contract.
 
@@ -143,7 +95,7 @@ def load_published(root: Path, name: str, check_values: bool = True) -> Publishe
         raise MorpinetError(f"trajectory {name!r}: no {rtk} (known: {known})")
     if not imu_files:
         raise MorpinetError(
-            f"trajectory {name!r}: no IMU files ({_syncdata(root) / published_layout(name)[1]}) "
+            f"trajectory {name!r}: no IMU files ({syncdata_dir(root) / published_layout(name)[1]}) "
             "in this copy of the dataset"
         )
     ned = _load(rtk, 3, check_values)
