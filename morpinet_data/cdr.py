@@ -48,7 +48,8 @@ _PRIMITIVES = {
     "float64": "<f8",
 }
 _HEADER_FIELD = "_encapsulation"
-_NAME = re.compile(r"[a-z][a-z0-9_]*\Z")
+# A ROS 2 field name: lower case, a letter first, no double or trailing underscore.
+_NAME = re.compile(r"(?!.*__)(?!.*_\Z)[a-z][a-z0-9_]*\Z")
 
 
 class FlatMessage:

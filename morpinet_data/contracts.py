@@ -44,7 +44,9 @@ from morpinet_data.ingest.timeline import ImuClock, ImuTimeline, estimate_imu_ti
 from morpinet_data.mcap_io import (
     CDR_ENCODING,
     IMU_TOPIC_PREFIX,
+    MESSAGE_ENCODING,
     ROS2MSG_ENCODING,
+    SCHEMA_ENCODING,
     TOPIC_RTK_FIX,
     TOPIC_RTK_NED,
     TOPIC_RTK_STATUS,
@@ -65,6 +67,7 @@ __all__ = [
     "CONTRACT_VERSION",
     "SCHEMA_DIR",
     "SCHEMA_NAMES",
+    "SCHEMA_RAW_IMU_ROS2",
     "SCHEMA_SYNCED_IMU",
     "SYNCED_IMU_CHANNELS",
     "SYNCED_ZSTD_LEVEL",
@@ -83,6 +86,7 @@ __all__ = [
     "imu_sample_times_ns",
     "load_schema",
     "published_arrays",
+    "raw_imu_msg",
     "read_raw",
     "read_synced",
     "schema_names",
@@ -95,10 +99,12 @@ __all__ = [
     "write_synced_mcap",
 ]
 
-CONTRACT_VERSION = "2"  # 2: synced /imu/<ID> in CDR (1: JSON; still read)
+CONTRACT_VERSION = "2"  # 2: /imu/<ID> in CDR (1: JSON; still read)
 # Package data: morpinet_data/schemas/*.json (in the wheel; the checkout's schemas/ links here).
 SCHEMA_DIR = Path(str(resources.files("morpinet_data").joinpath("schemas")))
-SCHEMA_RAW_IMU = "morpinet.RawImu"
+SCHEMA_RAW_IMU = "morpinet.RawImu"  # the JSON raw IMU messages (an export with a text column)
+# The raw IMU messages of a numeric export: a flat ROS 2 type of its columns, in CDR.
+SCHEMA_RAW_IMU_ROS2 = "morpinet_msgs/msg/RawImu"
 # The synced IMU stream is a flat ROS 2 message in CDR (morpinet_data.cdr): 60 bytes a
 # sample, encoded and decoded as one numpy array (the JSON of v1 cost most of the import).
 SCHEMA_SYNCED_IMU = "morpinet_msgs/msg/SyncedImu"
@@ -303,13 +309,17 @@ class EncodedExport:
 
     Attributes:
         export: the parsed export.
-        payloads: one JSON message per kept row (:func:`encode_export`).
+        payloads: one message per kept row (:func:`encode_export`): CDR of
+            ``msg_text``, or JSON where ``msg_text`` is None.
         record: the source file's :func:`file_record`.
+        msg_text: the ``.msg`` definition of the export's ``morpinet_msgs/msg/RawImu``
+            (its columns); None: the export's messages are JSON (``morpinet.RawImu``).
     """
 
     export: DotExport
     payloads: PayloadArray
     record: dict[str, object]
+    msg_text: bytes | None = None
 
 
 @dataclass(frozen=True)
@@ -321,10 +331,59 @@ class EncodedFixes:
     record: dict[str, object]
 
 
+# polars dtype -> ROS 2 primitive of a raw IMU field.
+_ROS2_TYPES = {
+    pl.Int8: "int8",
+    pl.Int16: "int16",
+    pl.Int32: "int32",
+    pl.Int64: "int64",
+    pl.UInt8: "uint8",
+    pl.UInt16: "uint16",
+    pl.UInt32: "uint32",
+    pl.UInt64: "uint64",
+    pl.Float32: "float32",
+    pl.Float64: "float64",
+    pl.Boolean: "bool",
+}
+
+
+def raw_imu_msg(columns: pl.DataFrame) -> bytes | None:
+    """The ``.msg`` definition of an export's raw IMU messages: one field per column, in
+    order, named and typed as the reader gives them (units in the names: sensor frame,
+    native units); None where a column is not numeric (a ``Label``) or its name is not
+    a ROS 2 field name: those exports' messages stay JSON."""
+    lines = [
+        f"# {SCHEMA_RAW_IMU_ROS2}: one Movella DOT sample as exported, sensor frame (z up),",
+        "# native units (in each field's name); the fields are the export's columns.",
+    ]
+    for name, dtype in columns.schema.items():
+        kind = _ROS2_TYPES.get(dtype.base_type())
+        if kind is None:
+            return None
+        lines.append(f"{kind} {name}")
+    text = "\n".join(lines) + "\n"
+    try:
+        parse_flat_msg(text)
+    except ValueError:
+        return None
+    return text.encode()
+
+
 def encode_export(export: DotExport) -> EncodedExport:
-    """The raw ``/imu/<id>`` messages of ``export`` (JSON, one per row) and its file record."""
-    payloads = json_payloads(export.data.drop("line", "device_time_ns"))
-    return EncodedExport(export, payloads, file_record(export.path))
+    """The raw ``/imu/<id>`` messages of ``export`` (one per row) and its file record.
+
+    CDR of a flat ``morpinet_msgs/msg/RawImu`` of the export's columns
+    (:func:`raw_imu_msg`); JSON (``morpinet.RawImu``) for an export with a text column.
+    """
+    columns = export.data.drop("line", "device_time_ns")
+    text = raw_imu_msg(columns)
+    if text is None:
+        return EncodedExport(export, json_payloads(columns), file_record(export.path))
+    msg = parse_flat_msg(text.decode())
+    data = encode_flat(msg, {n: columns[n].to_numpy() for n in columns.columns})
+    offsets = np.arange(0, data.size + 1, msg.dtype.itemsize, dtype=np.int64)
+    payloads = PayloadArray(binary_from_offsets(offsets, data))
+    return EncodedExport(export, payloads, file_record(export.path), text)
 
 
 def encode_fixes(fixes: RtkFixes) -> EncodedFixes:
@@ -370,11 +429,12 @@ def write_encoded_raw_mcap(
     timeline = _imu_timeline(exports, fixes)  # one timeline: coarse UTC for the IMU clocks
     for enc in encoded:
         e = enc.export
+        cdr = enc.msg_text is not None
         channels.append(
             ChannelStream(
                 imu_topic(e.imu_id),
-                SCHEMA_RAW_IMU,
-                _schema_bytes(SCHEMA_RAW_IMU),
+                SCHEMA_RAW_IMU_ROS2 if cdr else SCHEMA_RAW_IMU,
+                enc.msg_text if enc.msg_text is not None else _schema_bytes(SCHEMA_RAW_IMU),
                 e.data["device_time_ns"].to_numpy() + timeline[e.imu_id].offset_ns,
                 enc.payloads,
                 {
@@ -387,6 +447,8 @@ def write_encoded_raw_mcap(
                     "source": e.path.name,
                     "sync_status": e.sync_status or "unknown",
                 },
+                schema_encoding=ROS2MSG_ENCODING if cdr else SCHEMA_ENCODING,
+                message_encoding=CDR_ENCODING if cdr else MESSAGE_ENCODING,
             )
         )
     channels.extend(rtk.channels)

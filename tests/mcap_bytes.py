@@ -8,9 +8,17 @@ from __future__ import annotations
 
 import struct
 
-__all__ = ["DATA_END", "FOOTER", "METADATA", "mcap_records", "replaced_in_metadata"]
+__all__ = [
+    "CHUNK",
+    "DATA_END",
+    "FOOTER",
+    "METADATA",
+    "json_from_cdr",
+    "mcap_records",
+    "replaced_in_metadata",
+]
 
-METADATA, DATA_END, FOOTER = 0x0C, 0x0F, 0x02  # opcodes (MCAP spec)
+CHUNK, METADATA, DATA_END, FOOTER = 0x06, 0x0C, 0x0F, 0x02  # opcodes (MCAP spec)
 
 
 def mcap_records(data: bytes) -> list[tuple[int, int, int]]:
@@ -33,3 +41,13 @@ def replaced_in_metadata(data: bytes, old: bytes, new: bytes) -> bytes:
     _, pos, length = next(r for r in mcap_records(data) if r[0] == METADATA)
     at = data.index(old, pos, pos + 9 + length)
     return data[:at] + new + data[at + len(old) :]
+
+
+def json_from_cdr(msg_text: bytes, data: bytes) -> bytes:
+    """One CDR message of a flat ROS 2 type (``msg_text``: its ``.msg``) as the JSON object
+    another tool would write for it: the same field names and values."""
+    import json
+
+    from morpinet_data.cdr import parse_flat_msg
+
+    return json.dumps(parse_flat_msg(msg_text.decode()).decode_one(data)).encode()

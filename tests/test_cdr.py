@@ -5,10 +5,13 @@ Checked against an independent implementation: the ``mcap-ros2-support`` package
 ``make test-min``, whose mcap floor it does not accept) decodes what we write and
 serializes the same bytes for the same values. Real data: the public dataset's
 trajectory g imported into tmp_path; the v1 (JSON) synced file and the damaged files
-are written from it at test time.
+are written from it at test time; the raw IMU exports are the embedded sample's g_4
+(its first 600 rows with the SDK's other columns added, written at test time).
 """
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import numpy as np
 import polars as pl
@@ -20,16 +23,30 @@ from morpinet_data.contracts import (
     SCHEMA_SYNCED_IMU,
     SYNCED_IMU_CHANNELS,
     _synced_channels,
+    encode_export,
+    encode_fixes,
     published_arrays,
+    raw_imu_msg,
+    read_raw,
     read_synced,
     synced_imu_type,
+    write_encoded_raw_mcap,
     write_published_mcap,
 )
 from morpinet_data.errors import InputFormatError
+from morpinet_data.ingest.dot_csv import read_dot_csv, write_dot_csv
 from morpinet_data.ingest.published import load_published
-from morpinet_data.mcap_io import ChannelStream, json_payloads, read_mcap, write_mcap
+from morpinet_data.ingest.rtk import read_rtk_log
+from morpinet_data.mcap_io import (
+    ChannelStream,
+    json_payloads,
+    read_mcap,
+    read_topic_frame,
+    write_mcap,
+)
 from morpinet_data.schema_files import msg_bytes
 
+SAMPLE = Path(__file__).parent.parent / "data" / "sample"
 MIXED = """# every primitive, in an order that needs padding
 uint8 flag
 float64 x   # 7 bytes of padding before it
@@ -262,3 +279,74 @@ def test_the_shipped_definition_is_the_reader_s_type():
     assert msg.names == ["packet_counter", *SYNCED_IMU_CHANNELS]
     assert dict(msg.fields)["packet_counter"] == "int64"
     assert msg.dtype.itemsize == 4 + 8 * 7
+
+
+def _sdk_export(tmp_path, dot_rows, label: bool, name: str):
+    """dot_rows (the sample's g_4) with the SDK's other columns, written and read back."""
+    n = dot_rows.height
+    rng = np.random.default_rng(0)
+    extra = {
+        **{f"Quat_{a}": rng.normal(size=n) for a in "WXYZ"},
+        **{f"FreeAcc_{a}": rng.normal(size=n) for a in "ENU"},
+        **{f"dv[{i}]": rng.normal(size=n) for i in (1, 2, 3)},
+        "Status": np.zeros(n, dtype=np.int64),
+        "ClipCountAcc": np.arange(n, dtype=np.int64) % 3,
+    }
+    frame = pl.concat([dot_rows, pl.DataFrame(extra)], how="horizontal")
+    if label:
+        frame = pl.concat([pl.DataFrame({"Label": ["walk"] * n}), frame], how="horizontal")
+    path = tmp_path / name
+    write_dot_csv(path, frame)
+    return read_dot_csv(path)
+
+
+def test_raw_imu_channels_are_cdr_of_the_export_s_columns(tmp_path, dot_rows, export_g4):
+    """A numeric export's raw messages: a flat ROS 2 type of exactly its columns (names and
+    types as the reader gives them), in CDR; one with a text column (Label) stays JSON.
+    Both read back to the export's arrays; the CDR messages hold every column exactly."""
+    sdk = _sdk_export(tmp_path, dot_rows, label=False, name="sdk_4.csv")
+    labelled = _sdk_export(tmp_path, dot_rows, label=True, name="lab_5.csv")
+    enc = {e.imu_id: encode_export(e) for e in (sdk, labelled)}
+    assert enc["5"].msg_text is None  # the Label column: JSON
+    text = enc["4"].msg_text
+    assert text is not None
+    msg = parse_flat_msg(text.decode())
+    columns = sdk.data.drop("line", "device_time_ns")
+    assert msg.names == columns.columns
+    assert dict(msg.fields)["packet_counter"] == "int64"
+    assert dict(msg.fields)["quat_w"] == "float64"
+    fixes = read_rtk_log(SAMPLE / "rtk_g.nmea.gz")
+    out = tmp_path / "raw.mcap"
+    write_encoded_raw_mcap(out, "x", [enc["4"], enc["5"]], encode_fixes(fixes))
+    with open(out, "rb") as f:
+        summary = make_reader(f).get_summary()
+    kinds = {
+        c.topic: (c.message_encoding, summary.schemas[c.schema_id].name)
+        for c in summary.channels.values()
+        if c.topic.startswith("/imu/")
+    }
+    assert kinds == {
+        "/imu/4": ("cdr", "morpinet_msgs/msg/RawImu"),
+        "/imu/5": ("json", "morpinet.RawImu"),
+    }
+    for imu, e in (("4", sdk), ("5", labelled)):
+        frame = read_topic_frame(out, f"/imu/{imu}")
+        want = e.data.drop("line", "device_time_ns")
+        assert frame.drop("log_time_ns").equals(want), imu
+    raw = read_raw(out)
+    np.testing.assert_array_equal(
+        raw.imus["4"].accel_mps2,
+        sdk.data.select("accel_x_mps2", "accel_y_mps2", "accel_z_mps2").to_numpy(),
+    )
+    np.testing.assert_array_equal(
+        raw.imus["4"].device_time_ns, sdk.data["device_time_ns"].to_numpy()
+    )
+
+
+def test_a_column_name_ros_2_cannot_hold_keeps_json(export_g4):
+    """A header the reader lower-cases into a name that is not a ROS 2 field name (a digit
+    first, a double underscore): that export's messages stay JSON."""
+    for bad in ("9axis", "odd__name"):
+        cols = export_g4.data.drop("line", "device_time_ns").with_columns(pl.lit(1.0).alias(bad))
+        assert raw_imu_msg(cols) is None, bad
+    assert raw_imu_msg(export_g4.data.drop("line", "device_time_ns")) is not None

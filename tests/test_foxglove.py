@@ -26,7 +26,6 @@ from typer.testing import CliRunner
 
 from morpinet_data.cli import app
 from morpinet_data.contracts import (
-    SYNCED_IMU_CHANNELS,
     read_raw,
     read_synced,
     write_published_mcap,
@@ -178,13 +177,17 @@ def test_every_mcap_reads_in_foxglove_s_reader(built, tmp_path, data_root):
         for topic, dec in got["decoded"].items():
             frame = read_topic_frame(path, topic)
             assert dec["count"] == frame.height and dec["trailing"] == 0
+            body = frame.drop("log_time_ns")
+            ints = {c for c, t in body.schema.items() if t.is_integer()}  # BigInt: as text
             for row, js in ((0, dec["first"]), (-1, dec["last"])):
-                want = frame.drop("log_time_ns").row(row, named=True)
-                assert {k: int(v) if k == "packet_counter" else v for k, v in js.items()} == want
-            for col in SYNCED_IMU_CHANNELS:
-                assert dec["sums"][col] == pytest.approx(frame[col].sum(), rel=1e-9, abs=1e-9)
+                want = body.row(row, named=True)
+                assert {k: int(v) if k in ints else v for k, v in js.items()} == want
+            assert set(dec["sums"]) == set(body.columns)
+            for col in body.columns:
+                assert dec["sums"][col] == pytest.approx(body[col].sum(), rel=1e-9, abs=1e-9)
             decoded += 1
-    assert decoded >= 4  # the synced and results files of the sample, the published import
+    # The raw (2 IMUs), synced (2) and results (2) files of the sample, the import (5).
+    assert decoded >= 11
 
 
 def test_results_tracks_equal_the_metrics(built):

@@ -15,6 +15,7 @@ from mcap.reader import NonSeekingReader, make_reader
 from mcap.stream_reader import CRCValidationError
 from mcap_bytes import DATA_END, mcap_records, replaced_in_metadata
 
+from morpinet_data.cdr import parse_flat_msg
 from morpinet_data.contracts import (
     SCHEMA_DIR,
     SCHEMA_NAMES,
@@ -80,10 +81,18 @@ def test_messages_validate_against_schemas(raw_mcap):
         for i, (schema, _, msg) in enumerate(reader.iter_messages(log_time_order=False)):
             if i % 97 and seen.get(schema.name):  # a sample of every channel
                 continue
-            assert json.loads(schema.data) == load_schema(schema.name)
-            validators[schema.name].validate(json.loads(msg.data))
+            if schema.encoding == "ros2msg":
+                # The IMU channels in CDR: each decoded message is a valid message of the
+                # JSON contract (morpinet.RawImu: the same field names, types and units).
+                assert schema.name == "morpinet_msgs/msg/RawImu"
+                validators["morpinet.RawImu"].validate(
+                    parse_flat_msg(schema.data.decode()).decode_one(msg.data)
+                )
+            else:
+                assert json.loads(schema.data) == load_schema(schema.name)
+                validators[schema.name].validate(json.loads(msg.data))
             seen[schema.name] = seen.get(schema.name, 0) + 1
-    assert set(seen) == {"morpinet.RawImu", "foxglove.LocationFix", "morpinet.RtkStatus"}
+    assert set(seen) == {"morpinet_msgs/msg/RawImu", "foxglove.LocationFix", "morpinet.RtkStatus"}
 
 
 def test_metadata_records_validate(raw_mcap):

@@ -21,8 +21,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from mcap_bytes import mcap_records, replaced_in_metadata
+from mcap_bytes import CHUNK, json_from_cdr, mcap_records, replaced_in_metadata
 from realfiles import Real, files_under, run_cli, set_field
+
+from morpinet_data.schema_files import schema_bytes
 
 VERBS = (
     "ingest",
@@ -166,8 +168,11 @@ def _mutate_bytes(src: Path, dst: Path, how: str) -> Path:
         b = bytearray(np.random.default_rng(8).integers(0, 256, n, dtype=np.uint8).tobytes())
     elif how == "empty":
         b = bytearray()
-    elif how == "flip_middle":
-        for i in range(n // 3, n // 3 + 400, 3):
+    elif how == "flip_middle":  # inside the compressed records of a chunk (not an index)
+        chunks = [(pos, ln) for op, pos, ln in mcap_records(bytes(b)) if op == CHUNK]
+        pos, ln = min(chunks, key=lambda c: abs(c[0] - n // 3))
+        start = pos + 9 + ln // 2  # the middle of its body: past the fixed fields
+        for i in range(start, min(start + 400, pos + 9 + ln), 3):
             b[i] ^= 0x55
     elif how == "tail":
         b = b[: n - 17]
@@ -198,7 +203,8 @@ def _metadata_changed(src: Path, dst: Path, old: bytes, new: bytes) -> Path:
 
 def _foreign_raw_mcap(c: Ctx, drop: str) -> Path:
     """The raw MCAP rewritten by the reference writer with field ``drop`` removed from
-    every IMU message (a file from another tool that claims the raw contract)."""
+    every IMU message (a file from another tool that claims the raw contract), its IMU
+    channels as JSON (the v1 contract, with its JSON Schema)."""
     from mcap.reader import make_reader
     from mcap.writer import Writer
 
@@ -211,17 +217,26 @@ def _foreign_raw_mcap(c: Ctx, drop: str) -> Path:
         schemas: dict[int, int] = {}
         summary = reader.get_summary()
         assert summary is not None
+        json_schema = w.register_schema(
+            "morpinet.RawImu", "jsonschema", schema_bytes("morpinet.RawImu")
+        )
         for sid, s in summary.schemas.items():
             schemas[sid] = w.register_schema(s.name, s.encoding, s.data)
         for cid, ch in summary.channels.items():
+            imu_cdr = ch.topic.startswith("/imu/") and ch.message_encoding == "cdr"
             ids[cid] = w.register_channel(
-                ch.topic, ch.message_encoding, schemas.get(ch.schema_id, 0), ch.metadata
+                ch.topic,
+                "json" if imu_cdr else ch.message_encoding,
+                json_schema if imu_cdr else schemas.get(ch.schema_id, 0),
+                ch.metadata,
             )
         for rec in reader.iter_metadata():
             w.add_metadata(rec.name, rec.metadata)
-        for _schema, ch, msg in reader.iter_messages():
+        for schema, ch, msg in reader.iter_messages():
             data = msg.data
             if ch.topic.startswith("/imu/"):
+                if ch.message_encoding == "cdr":
+                    data = json_from_cdr(schema.data, data)
                 obj = json.loads(data)
                 obj.pop(drop, None)
                 data = json.dumps(obj).encode()
@@ -587,6 +602,48 @@ def _(c: Ctx) -> Case:
 def _(c: Ctx) -> Case:
     p = _foreign_raw_mcap(c, "packet_counter")
     return Case(["sync", p, "--out", c.d / "s.mcap"], ["foreign.mcap", "packet_counter"])
+
+
+@case("sync", "foreign cdr mcap without packet_counter")
+def _(c: Ctx) -> Case:
+    """The IMU channels as CDR of a flat type without packet_counter (its .msg says so)."""
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    from morpinet_data.cdr import encode_flat, parse_flat_msg
+
+    out = c.d / "foreign.mcap"
+    with open(c.real.raw_mcap, "rb") as f, open(out, "wb") as g:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary is not None
+        w = Writer(g)
+        w.start(profile="", library="another tool")
+        types: dict[int, tuple[object, object]] = {}
+        sids: dict[int, int] = {}
+        for sid, sc in summary.schemas.items():
+            data = sc.data
+            if sc.encoding == "ros2msg":
+                old = parse_flat_msg(sc.data.decode())
+                lines = [ln for ln in sc.data.decode().splitlines() if "packet_counter" not in ln]
+                data = ("\n".join(lines) + "\n").encode()
+                types[sid] = (old, parse_flat_msg(data.decode()))
+            sids[sid] = w.register_schema(sc.name, sc.encoding, data)
+        cids = {
+            cid: w.register_channel(ch.topic, ch.message_encoding, sids[ch.schema_id], ch.metadata)
+            for cid, ch in summary.channels.items()
+        }
+        for rec in reader.iter_metadata():
+            w.add_metadata(rec.name, rec.metadata)
+        for sc, ch, msg in reader.iter_messages():
+            data = msg.data
+            if sc.id in types:
+                old, new = types[sc.id]
+                row = old.decode_one(data)  # type: ignore[attr-defined]
+                data = encode_flat(new, {k: [v] for k, v in row.items()}).tobytes()  # type: ignore[arg-type]
+            w.add_message(cids[ch.id], msg.log_time, data, msg.publish_time, msg.sequence)
+        w.finish()
+    return Case(["sync", out, "--out", c.d / "s.mcap"], ["foreign.mcap", "packet_counter"])
 
 
 @case("sync", "foreign mcap without gyro")

@@ -27,7 +27,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from mcap_bytes import METADATA, mcap_records
+from mcap_bytes import METADATA, json_from_cdr, mcap_records
 from realfiles import SAMPLE, Real
 
 from morpinet_data.contracts import read_raw, read_synced, write_raw_mcap
@@ -36,6 +36,7 @@ from morpinet_data.ingest.dot_csv import read_dot_csv
 from morpinet_data.ingest.rtk import read_rtk_log
 from morpinet_data.inspect import inspect_mcap
 from morpinet_data.pipeline import load_pipeline
+from morpinet_data.schema_files import schema_bytes
 
 ODD = [
     "",
@@ -299,7 +300,7 @@ def test_mcap_readers_never_return_changed_contents(
 ODD_JSON: list[Any] = [None, "x", "", [], {}, 1e308, -1, 2**70, True, float("nan"), 0.5]
 PAYLOAD_OPS = st.lists(
     st.tuples(
-        st.sampled_from(["drop", "set", "meta_drop", "meta_set", "time"]),
+        st.sampled_from(["drop", "set", "meta_drop", "meta_set", "time", "json"]),
         st.integers(0, 2**31),
         st.integers(0, 2**31),
         st.sampled_from(range(len(ODD_JSON))),
@@ -311,8 +312,13 @@ PAYLOAD_OPS = st.lists(
 
 def _rewrite(src: Path, dst: Path, ops: list[tuple[str, int, int, int]]) -> None:
     """``src`` rewritten by the reference MCAP writer with its payloads and metadata
-    mutated (a file from another tool that claims our contract)."""
+    mutated (a file from another tool that claims our contract). ``json``: its CDR
+    channels written as JSON (with the v1 JSON Schema) from there on; a CDR message's
+    ``drop`` cuts bytes off its end, ``set`` writes an odd float64 (NaN, infinities,
+    huge) or breaks its CDR header."""
+    import contextlib
     import json
+    import struct
 
     from mcap.reader import make_reader
     from mcap.writer import Writer
@@ -324,7 +330,21 @@ def _rewrite(src: Path, dst: Path, ops: list[tuple[str, int, int, int]]) -> None
         meta = [(m.name, dict(m.metadata)) for m in reader.iter_metadata()]
         msgs = [(ch.id, m.log_time, m.publish_time, m.data) for _s, ch, m in reader.iter_messages()]
     msgs = [list(m) for m in msgs]
+    cdr = {
+        cid: summary.schemas[ch.schema_id].data
+        for cid, ch in summary.channels.items()
+        if ch.message_encoding == "cdr"
+    }
+    as_json = False
     for op, a, b, v in ops:
+        if op == "json":
+            for m in msgs if not as_json else []:
+                # (a message damaged by an op before keeps its bytes, as they are)
+                with contextlib.suppress(ValueError):
+                    if m[0] in cdr:
+                        m[3] = json_from_cdr(cdr[m[0]], m[3])
+            as_json = True
+            continue
         if op in ("drop", "set", "time"):
             m = msgs[a % len(msgs)]
             if op == "time":
@@ -332,7 +352,23 @@ def _rewrite(src: Path, dst: Path, ops: list[tuple[str, int, int, int]]) -> None
                 # already, and MCAP log times are unsigned)
                 m[1] = [0, 2**63 - 1, max(m[1] - 10**9, 0), m[1] + 1][b % 4]
                 continue
-            obj = json.loads(m[3])
+            if m[0] in cdr and not as_json:
+                data = bytearray(m[3])
+                if op == "drop":
+                    m[3] = bytes(data[: max(len(data) - 1 - b % 8, 0)])
+                elif b % 7 == 0:
+                    data[1] ^= 0x01  # 00 00 00 00: big-endian CDR
+                    m[3] = bytes(data)
+                else:
+                    at = 4 + 8 * (b % max((len(data) - 4) // 8, 1))
+                    odd = [float("nan"), float("inf"), -float("inf"), 1e308, -0.0][v % 5]
+                    data[at : at + 8] = struct.pack("<d", odd)
+                    m[3] = bytes(data[: len(m[3])])
+                continue
+            try:
+                obj = json.loads(m[3])
+            except ValueError:  # a CDR message damaged before a json op: not JSON
+                continue
             if not obj:
                 continue
             key = sorted(obj)[b % len(obj)]
@@ -357,9 +393,13 @@ def _rewrite(src: Path, dst: Path, ops: list[tuple[str, int, int, int]]) -> None
         sids = {
             sid: w.register_schema(x.name, x.encoding, x.data) for sid, x in summary.schemas.items()
         }
+        v1 = w.register_schema("morpinet.RawImu", "jsonschema", schema_bytes("morpinet.RawImu"))
         cids = {
             cid: w.register_channel(
-                ch.topic, ch.message_encoding, sids.get(ch.schema_id, 0), ch.metadata
+                ch.topic,
+                "json" if as_json and cid in cdr else ch.message_encoding,
+                v1 if as_json and cid in cdr else sids.get(ch.schema_id, 0),
+                ch.metadata,
             )
             for cid, ch in summary.channels.items()
         }
