@@ -1,8 +1,9 @@
 """MCAP writing and reading for the raw and synced contracts.
 
 The writer takes whole channels at once (numpy log times plus pre-encoded payloads:
-JSON, or flat ROS 2 messages in CDR, see :mod:`morpinet_data.cdr`), merges them into log-time order with a stable merge (ties keep channel
-order, so output is byte-identical for identical input), and packs chunks in bulk:
+JSON, or flat ROS 2 messages in CDR, see :mod:`morpinet_data.cdr`), merges them into
+log-time order with a stable merge (ties keep channel order, so output is
+byte-identical for identical input), and packs chunks in bulk:
 each chunk's message records are framed column-wise when it is packed (its 31-byte
 headers as a numpy structured array, interleaved with its payloads by one Arrow
 gather, no Python object per message; the process holds a few chunks' records, not
