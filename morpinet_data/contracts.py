@@ -65,12 +65,12 @@ from morpinet_data.timebase import NS_PER_S
 
 __all__ = [
     "CONTRACT_VERSION",
+    "MCAP_ZSTD_LEVEL",
     "SCHEMA_DIR",
     "SCHEMA_NAMES",
     "SCHEMA_RAW_IMU_ROS2",
     "SCHEMA_SYNCED_IMU",
     "SYNCED_IMU_CHANNELS",
-    "SYNCED_ZSTD_LEVEL",
     "EncodedExport",
     "EncodedFixes",
     "PublishedArrays",
@@ -108,11 +108,12 @@ SCHEMA_RAW_IMU_ROS2 = "morpinet_msgs/msg/RawImu"
 # The synced IMU stream is a flat ROS 2 message in CDR (morpinet_data.cdr): 60 bytes a
 # sample, encoded and decoded as one numpy array (the JSON of v1 cost most of the import).
 SCHEMA_SYNCED_IMU = "morpinet_msgs/msg/SyncedImu"
-# The synced files' chunk compression: most of their bytes are the IMU channels' float64
-# values, which zstd barely shrinks (level 1: 0.68 of the chunk bytes on r); fast level -3
-# writes them in about half the CPU for 12% larger files (0.76; paired runs of the paper's
-# windows process, median 0.92x the wall time).
-SYNCED_ZSTD_LEVEL = -3
+# The raw and synced files' chunk compression: most of their bytes are the IMU channels'
+# float64 values, which zstd barely shrinks (level 1: 0.68 of the chunk bytes on r); fast
+# level -3 writes them in about half the CPU for 12-19% larger files (synced r 0.76; paired
+# runs of the paper's windows process, median 0.92x the wall time; ingest of g_4 best of 9,
+# 3 pairs: 68-71 -> 72-84 MB/s, its raw MCAP 1.61 -> 1.92 MB).
+MCAP_ZSTD_LEVEL = -3
 SCHEMA_LOCATION_FIX = "foxglove.LocationFix"
 SCHEMA_RTK_STATUS = "morpinet.RtkStatus"
 SCHEMA_RTK_NED = "morpinet.RtkNed"
@@ -483,7 +484,9 @@ def write_encoded_raw_mcap(
     )
     report = {f"imu/{e.imu_id}": json.dumps(e.report.to_json()) for e in exports}
     report["rtk"] = json.dumps(fixes.report.to_json())
-    write_mcap(out, channels, [("recording", meta), ("ingest_report", report)])
+    write_mcap(
+        out, channels, [("recording", meta), ("ingest_report", report)], zstd_level=MCAP_ZSTD_LEVEL
+    )
 
 
 # ---------------------------------------------------------------------------
@@ -734,7 +737,7 @@ def write_published_mcap(
         channels,
         [("recording", meta), ("ingest_report", report)],
         compress_threads=compress_threads,
-        zstd_level=SYNCED_ZSTD_LEVEL,
+        zstd_level=MCAP_ZSTD_LEVEL,
     )
 
 
@@ -811,7 +814,7 @@ def write_synced_mcap(
         out,
         channels,
         [("recording", meta), ("ingest_report", ingest), ("sync_report", report_meta)],
-        zstd_level=SYNCED_ZSTD_LEVEL,
+        zstd_level=MCAP_ZSTD_LEVEL,
     )
 
 

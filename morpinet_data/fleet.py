@@ -102,7 +102,7 @@ def plan_fleet(root: Path, n: int, seed: int = 0) -> list[FleetSpec]:
 
 def write_fleet_recording(args: tuple[FleetSpec, str], paths: Mapping[str, Path]) -> dict[str, Any]:
     """Write one fleet recording to ``paths["mcap"]`` (an engine :class:`Job` stage)."""
-    from morpinet_data.contracts import SYNCED_ZSTD_LEVEL, _recording_meta, _synced_channels
+    from morpinet_data.contracts import MCAP_ZSTD_LEVEL, _recording_meta, _synced_channels
     from morpinet_data.ingest import load_published
     from morpinet_data.ingest.published import SAMPLES_PER_EPOCH
     from morpinet_data.mcap_io import write_mcap
@@ -141,7 +141,7 @@ def write_fleet_recording(args: tuple[FleetSpec, str], paths: Mapping[str, Path]
         paths["mcap"],
         channels,
         [("recording", meta), ("fleet", fleet)],
-        zstd_level=SYNCED_ZSTD_LEVEL,
+        zstd_level=MCAP_ZSTD_LEVEL,
     )
     return {
         "name": spec.name,
