@@ -30,6 +30,7 @@ __all__ = [
 ]
 
 CDR_LE_HEADER = b"\x00\x01\x00\x00"  # encapsulation: CDR, little endian, no options
+_HEADER_WORD = np.frombuffer(CDR_LE_HEADER, "<u4")[0]  # the header as its u4 field reads it
 
 # ROS 2 primitive type -> numpy little-endian dtype (char and byte are 8-bit).
 _PRIMITIVES = {
@@ -99,13 +100,7 @@ class FlatMessage:
                 f"a message of {len(data)} bytes; this flat type serializes to "
                 f"{self.dtype.itemsize}"
             )
-        if data[: len(CDR_LE_HEADER)] != CDR_LE_HEADER:
-            raise ValueError(
-                f"encapsulation header {bytes(data[:4]).hex(' ')}, expected "
-                f"{CDR_LE_HEADER.hex(' ')} (CDR, little endian)"
-            )
-        row = np.frombuffer(data, self.dtype)[0]
-        return {name: row[name].item() for name in self.names}
+        return {name: v[0].item() for name, v in decode_flat(self, data).items()}
 
 
 def parse_flat_msg(text: str) -> FlatMessage:
@@ -159,7 +154,7 @@ def encode_flat(msg: FlatMessage, columns: Mapping[str, npt.ArrayLike]) -> npt.N
     if len(sizes) != 1:
         raise ValueError(f"fields of different lengths {sorted(sizes)}")
     out = np.zeros(sizes.pop(), msg.dtype)  # padding bytes stay zero
-    out[_HEADER_FIELD] = np.frombuffer(CDR_LE_HEADER, "<u4")[0]
+    out[_HEADER_FIELD] = _HEADER_WORD
     for name in msg.names:
         out[name] = columns[name]
     return out.view(np.uint8)
@@ -177,7 +172,7 @@ def decode_flat(msg: FlatMessage, data: bytes | npt.NDArray[np.uint8]) -> dict[s
     if buf.size % size:
         raise ValueError(f"{buf.size} bytes are not whole {size}-byte messages")
     rows = buf.view(msg.dtype)
-    bad = np.flatnonzero(rows[_HEADER_FIELD] != np.frombuffer(CDR_LE_HEADER, "<u4")[0])
+    bad = np.flatnonzero(rows[_HEADER_FIELD] != _HEADER_WORD)
     if bad.size:
         head = buf[int(bad[0]) * size : int(bad[0]) * size + 4].tobytes()
         raise ValueError(

@@ -86,6 +86,7 @@ __all__ = [
     "McapContents",
     "PayloadArray",
     "atomic_output",
+    "flat_type",
     "imu_topic",
     "json_payloads",
     "read_mcap",
@@ -1109,33 +1110,42 @@ def read_topic_frames(
     return frames
 
 
-def _flat_type(path: Path, topic: str, summary: Any, cid: int) -> tuple[FlatMessage | None, str]:
-    """The flat ROS 2 type of a ``cdr`` channel (None for ``json``) and its schema name.
+def flat_type(message_encoding: str, schema: Schema | None) -> FlatMessage | None:
+    """The flat ROS 2 type of a ``cdr`` channel's messages, from its ``ros2msg`` schema
+    (None for a ``json`` channel): for every reader of this project's channels.
 
     Raises:
-        InputFormatError: another message encoding, or a ``cdr`` channel without a
-            ``ros2msg`` schema of a flat type (see :func:`morpinet_data.cdr.parse_flat_msg`).
+        ValueError: another message encoding, or a ``cdr`` channel without a ``ros2msg``
+            schema of a flat type (see :func:`morpinet_data.cdr.parse_flat_msg`).
+    """
+    if message_encoding == MESSAGE_ENCODING:
+        return None
+    if message_encoding != CDR_ENCODING:
+        raise ValueError(
+            f"message encoding {message_encoding!r}, expected "
+            f"{MESSAGE_ENCODING!r} or {CDR_ENCODING!r}"
+        )
+    if schema is None or schema.encoding != ROS2MSG_ENCODING:
+        raise ValueError(f"cdr messages without a {ROS2MSG_ENCODING!r} schema")
+    try:
+        return parse_flat_msg(schema.data.decode("utf-8"))
+    except (UnicodeDecodeError, ValueError) as exc:
+        raise ValueError(f"ros2msg schema {schema.name!r}: {exc}") from None
+
+
+def _flat_type(path: Path, topic: str, summary: Any, cid: int) -> tuple[FlatMessage | None, str]:
+    """:func:`flat_type` of channel ``cid`` of the file's summary, and its schema name.
+
+    Raises:
+        InputFormatError: what :func:`flat_type` refuses, naming the file and topic.
     """
     channel = summary.channels[cid]
     schema = summary.schemas.get(channel.schema_id)
-    name = schema.name if schema is not None else ""
-    if channel.message_encoding == MESSAGE_ENCODING:
-        return None, name
-    if channel.message_encoding != CDR_ENCODING:
-        raise InputFormatError(
-            path,
-            None,
-            f"{topic}: message encoding {channel.message_encoding!r}, expected "
-            f"{MESSAGE_ENCODING!r} or {CDR_ENCODING!r}",
-        )
-    if schema is None or schema.encoding != ROS2MSG_ENCODING:
-        raise InputFormatError(
-            path, None, f"{topic}: cdr messages without a {ROS2MSG_ENCODING!r} schema"
-        )
     try:
-        return parse_flat_msg(schema.data.decode("utf-8")), name
-    except (UnicodeDecodeError, ValueError) as exc:
-        raise InputFormatError(path, None, f"{topic}: ros2msg schema {name!r}: {exc}") from None
+        flat = flat_type(channel.message_encoding, schema)
+    except ValueError as exc:
+        raise InputFormatError(path, None, f"{topic}: {exc}") from None
+    return flat, schema.name if schema is not None else ""
 
 
 def _flat_frame(

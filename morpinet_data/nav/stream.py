@@ -379,9 +379,10 @@ def _messages(path: Path, topics: set[str]) -> Iterator[tuple[str, int, dict[str
     from mcap.exceptions import McapError
     from mcap.reader import make_reader
 
-    from morpinet_data.cdr import FlatMessage, parse_flat_msg
+    from morpinet_data.cdr import FlatMessage
+    from morpinet_data.mcap_io import flat_type
 
-    flat: dict[int, FlatMessage] = {}
+    flat: dict[int, FlatMessage | None] = {}  # channel id -> its type (None: JSON)
     with open(path, "rb") as f:
         reader = make_reader(f, validate_crcs=True)
         it = reader.iter_messages(topics=sorted(topics), log_time_order=True)
@@ -393,14 +394,10 @@ def _messages(path: Path, topics: set[str]) -> Iterator[tuple[str, int, dict[str
             except (McapError, struct.error, zstandard.ZstdError, ValueError, EOFError) as exc:
                 raise InputFormatError(path, None, f"corrupt MCAP ({exc})") from None
             try:
-                if channel.message_encoding == "cdr":
-                    if channel.id not in flat:
-                        if schema is None or schema.encoding != "ros2msg":
-                            raise ValueError("cdr messages without a ros2msg schema")
-                        flat[channel.id] = parse_flat_msg(schema.data.decode("utf-8"))
-                    msg = flat[channel.id].decode_one(message.data)
-                else:
-                    msg = json.loads(message.data)
+                if channel.id not in flat:
+                    flat[channel.id] = flat_type(channel.message_encoding, schema)
+                kind = flat[channel.id]
+                msg = kind.decode_one(message.data) if kind else json.loads(message.data)
             except ValueError as exc:
                 raise InputFormatError(path, None, f"{channel.topic}: {exc}") from None
             if not isinstance(msg, dict):
