@@ -380,11 +380,16 @@ def encode_export(export: DotExport) -> EncodedExport:
     text = raw_imu_msg(columns)
     if text is None:
         return EncodedExport(export, json_payloads(columns), file_record(export.path))
-    msg = parse_flat_msg(text.decode())
-    data = encode_flat(msg, {n: columns[n].to_numpy() for n in columns.columns})
-    offsets = np.arange(0, data.size + 1, msg.dtype.itemsize, dtype=np.int64)
-    payloads = PayloadArray(binary_from_offsets(offsets, data))
+    cols = {n: columns[n].to_numpy() for n in columns.columns}
+    payloads = _cdr_payloads(parse_flat_msg(text.decode()), cols)
     return EncodedExport(export, payloads, file_record(export.path), text)
+
+
+def _cdr_payloads(msg: FlatMessage, columns: Mapping[str, npt.ArrayLike]) -> PayloadArray:
+    """``columns`` (field -> (N,) values) as N CDR messages of ``msg``, for a channel."""
+    data = encode_flat(msg, columns)
+    offsets = np.arange(0, data.size + 1, msg.dtype.itemsize, dtype=np.int64)
+    return PayloadArray(binary_from_offsets(offsets, data))
 
 
 def encode_fixes(fixes: RtkFixes) -> EncodedFixes:
@@ -542,18 +547,14 @@ def synced_imu_channel(
     """One synced IMU channel: ``body`` (N, 6) accel m/s^2 then gyro rad/s, body frame
     (x forward, y right, z down), as ``morpinet_msgs/msg/SyncedImu`` messages in CDR;
     ``source_index``: (N,) ``packet_counter``; ``log_time_ns``: (N,) sample times."""
-    msg = synced_imu_type()
     cols: dict[str, npt.ArrayLike] = {"packet_counter": source_index}
     cols.update({name: body[:, i] for i, name in enumerate(SYNCED_IMU_CHANNELS)})
-    data = encode_flat(msg, cols)
-    size = msg.dtype.itemsize
-    offsets = np.arange(0, data.size + 1, size, dtype=np.int64)
     return ChannelStream(
         topic,
         SCHEMA_SYNCED_IMU,
         msg_bytes(SCHEMA_SYNCED_IMU),
         log_time_ns,
-        PayloadArray(binary_from_offsets(offsets, data)),
+        _cdr_payloads(synced_imu_type(), cols),
         metadata,
         schema_encoding=ROS2MSG_ENCODING,
         message_encoding=CDR_ENCODING,
