@@ -32,7 +32,15 @@ from typer.core import TyperGroup
 
 from morpinet_data.errors import MorpinetError, PipelineError
 
-__all__ = ["ENV_DEBUG", "BoundaryGroup", "error_line", "error_lines", "guard", "primary_input"]
+__all__ = [
+    "ENV_DEBUG",
+    "BoundaryGroup",
+    "debug_from_env",
+    "error_line",
+    "error_lines",
+    "guard",
+    "primary_input",
+]
 
 ENV_DEBUG = "MORPINET_DEBUG"
 _META_DEBUG = "morpinet_data.debug"  # click context meta: --debug given after the verb
@@ -84,8 +92,13 @@ def primary_input(ctx: Any) -> str | None:
     return None
 
 
+def debug_from_env() -> bool:
+    """Whether ``MORPINET_DEBUG`` asks for tracebacks (1, true, yes or on)."""
+    return os.environ.get(ENV_DEBUG, "").strip().lower() in ("1", "true", "yes", "on")
+
+
 def _debug_on(ctx: Any) -> bool:
-    if os.environ.get(ENV_DEBUG, "").strip().lower() in ("1", "true", "yes", "on"):
+    if debug_from_env():
         return True
     if ctx is not None and ctx.meta.get(_META_DEBUG):
         return True

@@ -121,7 +121,6 @@ def main(argv: list[str] | None = None) -> int:
     documented one; both call :func:`morpinet_data.api.plan`'s steps in the same order.
     """
     import argparse
-    import os
     import sys
 
     ap = argparse.ArgumentParser(
@@ -136,9 +135,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         text = plan_text(args.pipeline, args.data, args.stamps, Path.cwd().resolve())
     except Exception as exc:  # the CLI's boundary, imported only when something failed
-        from morpinet_data.boundary import ENV_DEBUG, error_lines
+        from morpinet_data.boundary import debug_from_env, error_lines
 
-        if os.environ.get(ENV_DEBUG, "").strip().lower() in ("1", "true", "yes", "on"):
+        if debug_from_env():
             import traceback
 
             traceback.print_exception(exc, file=sys.stderr)
