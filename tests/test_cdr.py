@@ -11,6 +11,7 @@ are written from it at test time; the raw IMU exports are the embedded sample's 
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -214,19 +215,6 @@ def _rewritten(tmp_path, g_mcap, g_traj, change) -> object:
     return out
 
 
-def _payloads(ch: ChannelStream, data: list[bytes]) -> ChannelStream:
-    return ChannelStream(
-        ch.topic,
-        ch.schema_name,
-        ch.schema,
-        ch.log_time_ns,
-        data,
-        ch.metadata,
-        ch.schema_encoding,
-        ch.message_encoding,
-    )
-
-
 @pytest.mark.parametrize(
     ("case", "expected"),
     [
@@ -244,27 +232,17 @@ def test_a_damaged_cdr_channel_is_one_error_naming_the_file(
         data = [bytes(p) for p in ch.payloads]
         if case == "short":
             data[5] = data[5][:59]
-            return _payloads(ch, data)
+            return replace(ch, payloads=data)
         if case == "big endian":
             data[7] = b"\x00\x00" + data[7][2:]
-            return _payloads(ch, data)
+            return replace(ch, payloads=data)
         text = ch.schema.decode()
         if case == "string field":
             text += "string note\n"
         elif case == "renamed field":
             text = text.replace("accel_x_mps2", "accel_fwd_mps2")
-        schema = text.encode()
         enc = "protobuf" if case == "protobuf" else ch.message_encoding
-        return ChannelStream(
-            ch.topic,
-            ch.schema_name,
-            schema,
-            ch.log_time_ns,
-            ch.payloads,
-            ch.metadata,
-            ch.schema_encoding,
-            enc,
-        )
+        return replace(ch, schema=text.encode(), message_encoding=enc)
 
     bad = _rewritten(tmp_path, g_mcap, g_traj, change)
     with pytest.raises(InputFormatError) as err:
