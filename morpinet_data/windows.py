@@ -51,7 +51,7 @@ from morpinet_data.atomic import atomic_output, check_output_paths
 from morpinet_data.contracts import SYNCED_IMU_CHANNELS, SyncedRecording
 from morpinet_data.dataset_card import card_extras, train_statistics, window_columns, write_readme
 from morpinet_data.errors import InputFormatError, MorpinetError
-from morpinet_data.handoff import handoff_path, synced_for_windows
+from morpinet_data.handoff import synced_for_windows
 from morpinet_data.ingest.published import SAMPLES_PER_EPOCH, load_published, synced_is_current
 from morpinet_data.layout import DATASET_CARD, BuildLayout
 from morpinet_data.memory import keep_freed_memory
@@ -379,10 +379,10 @@ def build_dataset(
     Face dataset card), written atomically and deterministically (same inputs,
     same bytes).
 
-    ``jobs``: recordings with an import hand-off are windowed in ``jobs`` threads,
-    the others in ``jobs`` spawned processes (a process per recording only pays where
-    the MCAP's JSON must be parsed). ``engine`` (a :class:`morpinet_data.engine.Engine`)
-    maps the per-recording stage on the local pool or Ray instead.
+    ``jobs``: recordings are windowed in ``jobs`` threads (the hand-off, the CDR
+    decoding, hashing, windowing and the Parquet writer run without the GIL).
+    ``engine`` (a :class:`morpinet_data.engine.Engine`) maps the per-recording stage
+    on the local pool or Ray instead.
 
     Raises:
         MorpinetError: a synced MCAP is missing or breaks the contract.
@@ -420,17 +420,9 @@ def build_dataset(
         jobs_list.append((r, str(mcap), parquet, pipe, root))
     (stage / "windows").mkdir(parents=True)
     results: list[dict[str, Any]] = []
-    # Largest first, so the workers (threads, processes or Ray tasks) finish together;
-    # the results are put back in the pipeline's order below.
+    # Largest first, so the workers (threads or Ray tasks) finish together; the
+    # results are put back in the pipeline's order below.
     jobs_list.sort(key=lambda j: -size[j[0].name])
-    # Recordings with an import hand-off (or imported here, which writes one) take
-    # milliseconds to window: done in threads here; a worker process would cost
-    # more to start than it saves.
-    handed = [j[4] is not None or handoff_path(Path(j[1])).is_file() for j in jobs_list]
-    local = [j for j, h in zip(jobs_list, handed, strict=True) if h]
-    pooled = [j for j, h in zip(jobs_list, handed, strict=True) if not h]
-    if jobs <= 1 or len(pooled) <= 1:
-        local, pooled = jobs_list, []
     early = _TrainStatistics([r.name for r in recs if r.split == "train"], pipe.windows.samples)
 
     def done(res: dict[str, Any]) -> None:  # each result as it comes, on any engine
@@ -441,26 +433,17 @@ def build_dataset(
     try:
         if engine is not None:  # one task per recording
             results = engine.map(_one_recording, jobs_list, done)
-            local, pooled = [], []
-        if local:
-            # Threads: reading the hand-off, hashing, windowing and the Parquet
-            # writer run without the GIL, and a thread costs nothing to start. With
-            # several, each compresses its own MCAP's chunks (they fill the cores
-            # already: more threads would only take turns).
+        else:
+            # Threads cost nothing to start (a spawned process re-imports everything:
+            # with the MCAPs in CDR, 3.3-3.7 s against 2.3 s for the paper's 18 MCAPs
+            # without hand-offs). With several, each compresses its own MCAP's chunks
+            # (they fill the cores already: more threads would only take turns).
             one = partial(
-                _one_recording, compress_threads=1 if jobs > 1 and len(local) > 1 else None
+                _one_recording,
+                compress_threads=1 if jobs > 1 and len(jobs_list) > 1 else None,
             )
             with ThreadPoolExecutor(max_workers=max(1, jobs)) as threads:
-                for res in threads.map(one, local):
-                    results.append(res)
-                    done(res)
-        if pooled:
-            import multiprocessing
-            from concurrent.futures import ProcessPoolExecutor
-
-            ctx = multiprocessing.get_context("spawn")
-            with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
-                for res in pool.map(_one_recording, pooled):
+                for res in threads.map(one, jobs_list):
                     results.append(res)
                     done(res)
         order = {r.name: i for i, r in enumerate(recs)}
