@@ -8,7 +8,8 @@ PYTHON_SYS ?= python3
 VENV       ?= .venv
 PY         := $(VENV)/bin/python
 CLI        := $(VENV)/bin/morpinet-data
-STAMP      := $(VENV)/.installed
+INSTALLED  := $(VENV)/.installed
+STAMP      := $(VENV)/.compiled
 BUILD      ?= build
 PIPELINE   ?= sample
 DATA       ?= $(firstword $(wildcard ../shared/datasets/morpinet-public))
@@ -21,11 +22,19 @@ help:  ## list targets
 # --- environment ------------------------------------------------------------
 # torch is pinned first: 2.13.0 is a CPU wheel on disk; an unpinned torch would
 # pull a multi-GB CUDA build.
-$(STAMP): pyproject.toml
+$(INSTALLED): pyproject.toml
 	test -x $(PY) || $(PYTHON_SYS) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q torch==2.13.0
 	$(PY) -m pip install -q -e '.[dev]'
+	touch $@
+# The package's bytecode, compiled ahead whenever a module changes: an editable install
+# leaves none, and where PYTHONDONTWRITEBYTECODE is set (as in many containers, and on
+# the reference machine) every process would compile each of its modules from source
+# again (paired runs of make dataset PIPELINE=paper: 0.13-0.30 s of 2.6-3.0 s). Every
+# rule that runs the package depends on $(STAMP), the installed and compiled environment.
+$(STAMP): $(INSTALLED) $(wildcard morpinet_data/*.py morpinet_data/*/*.py)
+	$(PY) -m compileall -q morpinet_data
 	touch $@
 venv: $(STAMP)  ## create .venv with everything installed
 
