@@ -227,7 +227,7 @@ def json_payloads(frame: pl.DataFrame, raw: Sequence[str] = ()) -> PayloadArray:
             # polars writes numbers shortest-round-trip and booleans as true / false
             parts.append(col.cast(pl.Utf8).fill_null("null"))
         elif dtype == pl.Utf8:
-            parts.append(pl.lit(_json_strings(frame[name])))
+            parts.append(_json_strings(frame[name], name))
         else:
             raise TypeError(f"column {name!r}: unsupported type {dtype}")
     if not parts:
@@ -239,21 +239,36 @@ def json_payloads(frame: pl.DataFrame, raw: Sequence[str] = ()) -> PayloadArray:
 
 # Printable ASCII but the quote and the backslash: the characters json.dumps copies as they are.
 _JSON_PLAIN = r"^[\x20\x21\x23-\x5b\x5d-\x7e]*$"
+_JSON_PLAIN_BYTE = np.zeros(256, dtype=bool)  # the same set, byte by byte (UTF-8: ASCII only)
+_JSON_PLAIN_BYTE[0x20:0x7F] = True
+_JSON_PLAIN_BYTE[[ord('"'), ord("\\")]] = False
 
 
-def _json_strings(s: pl.Series) -> pl.Series:
-    """Each string of ``s`` as the JSON literal ``json.dumps`` writes (ASCII, escapes).
+def _plain_strings(s: pl.Series) -> bool:
+    """Whether no string of ``s`` holds a character that :data:`_JSON_PLAIN` excludes
+    (one table lookup per byte of its Arrow data)."""
+    arr = s.to_arrow()
+    if isinstance(arr, pa.ChunkedArray):
+        arr = arr.combine_chunks()
+    data = arr.cast(pa.large_string()).buffers()[2]
+    return data is None or bool(_JSON_PLAIN_BYTE[np.frombuffer(data, np.uint8)].all())
 
-    Column-wise: a string of plain characters is only quoted; the others (quotes,
-    backslashes, control or non-ASCII characters) go through ``json.dumps``. A null
-    is ``null``.
+
+def _json_strings(s: pl.Series, name: str) -> pl.Expr:
+    """The expression of column ``name`` (= ``s``) as the JSON literals ``json.dumps``
+    writes (ASCII, escapes); a null is ``null``.
+
+    A column of plain characters only (the usual case: one pass over its bytes) is
+    quoted in the frame's own query; otherwise each string that is not plain (quotes,
+    backslashes, control or non-ASCII characters) goes through ``json.dumps``.
     """
+    if _plain_strings(s):
+        return pl.concat_str([pl.lit('"'), pl.col(name), pl.lit('"')]).fill_null("null")
     plain = s.str.contains(_JSON_PLAIN).fill_null(True).to_numpy()
     out = pl.select(pl.concat_str([pl.lit('"'), pl.lit(s), pl.lit('"')])).to_series()
     escape = np.flatnonzero(~plain)
-    if escape.size:
-        out = out.scatter(escape, [json.dumps(v) for v in s.gather(escape).to_list()])
-    return out.fill_null("null")
+    out = out.scatter(escape, [json.dumps(v) for v in s.gather(escape).to_list()])
+    return pl.lit(out.fill_null("null"))
 
 
 def _record(builder: RecordBuilder, rec: Any) -> bytes:

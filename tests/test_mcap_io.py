@@ -239,23 +239,17 @@ def test_json_payloads_write_a_null_as_null_in_every_column_type():
     ]
 
 
-def test_json_payloads_write_strings_as_json_dumps_does(sample_dir):
-    """The RTK log's own sentences, and strings that need escapes: json.dumps's bytes."""
+@pytest.mark.parametrize("escapes", [True, False], ids=["with-escapes", "plain-only"])
+def test_json_payloads_write_strings_as_json_dumps_does(sample_dir, escapes):
+    """The RTK log's own sentences, with and without strings that need escapes (a column
+    of plain strings is quoted in the frame's query, any other goes through json.dumps
+    where it must): json.dumps's bytes, nulls as null."""
     from morpinet_data.ingest.rtk import read_rtk_log
 
     text = read_rtk_log(sample_dir / "rtk_g.nmea.gz").data["text"].to_list()[:200]
-    odd = [
-        'a"b',
-        "back\\slash",
-        "tab\there",
-        "\u00fcn\u00ef",
-        "\x7f",
-        "",
-        "\U0001f600",
-        "\x01",
-        None,
-    ]
-    strings = [*text, *odd]
+    plain = ["", None, " !#[]~"]  # the edges of the plain set, and a null
+    odd = ['a"b', "back\\slash", "tab\there", "\u00fcn\u00ef", "\x7f", "\U0001f600", "\x01"]
+    strings = [*text, *plain, *(odd if escapes else [])]
     got = [bytes(p) for p in json_payloads(pl.DataFrame({"s": strings}, schema={"s": pl.Utf8}))]
     assert got == [('{"s":' + json.dumps(v) + "}").encode() for v in strings]
 
