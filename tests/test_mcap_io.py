@@ -254,6 +254,13 @@ def test_json_payloads_write_strings_as_json_dumps_does(sample_dir, escapes):
     assert got == [('{"s":' + json.dumps(v) + "}").encode() for v in strings]
 
 
+def test_json_payloads_of_a_slice_whose_other_rows_need_escapes():
+    """A slice shares its parent's string bytes: rows outside it that need escapes must
+    not change its own (plain) rows' JSON."""
+    frame = pl.DataFrame({"s": ['x"y', "ok", "tab\there", "plain"]}).slice(1, 1)
+    assert [bytes(p) for p in json_payloads(frame)] == [b'{"s":"ok"}']
+
+
 def test_not_an_mcap_is_a_domain_error(tmp_path):
     p = tmp_path / "bad.mcap"
     p.write_bytes(b"not mcap at all")
