@@ -195,67 +195,67 @@ def _recording_meta(
 # Raw contract
 
 
-def _fix_covariance(d: pl.DataFrame) -> tuple[pl.Series, pl.Series, pl.Series, pl.Series]:
-    """East, north, up variances (m^2) and the covariance type of each fix.
+def _fix_covariance(columns: Sequence[str]) -> tuple[pl.Expr, pl.Expr, pl.Expr, pl.Expr]:
+    """East, north, up variances (m^2) and the covariance type of each fix: expressions
+    over a fixes frame with ``columns``.
 
     Type 2 (DIAGONAL_KNOWN) where the log states 1-sigma values (RTKLIB sdn/sde/sdu,
     NMEA GST: columns ``sigma_north_m``, ``sigma_east_m``, ``sigma_up_m``); else
     type 1 (APPROXIMATED) from the per-quality default :data:`_SIGMA_M`
     (horizontal sigma; vertical twice that).
     """
-    sigma = d["quality"].replace_strict(
+    sigma = pl.col("quality").replace_strict(
         {q.value: s for q, s in _SIGMA_M.items()}, return_dtype=pl.Float64
     )
     ve, vn, vu = sigma * sigma, sigma * sigma, sigma * sigma * 4.0
-    known = pl.Series(np.zeros(d.height, dtype=bool))
-    if all(c in d.columns for c in _SIGMA_COLUMNS):
-        sn, se, su = (d[c] for c in _SIGMA_COLUMNS)
-        known = (
-            sn.is_finite() & se.is_finite() & su.is_finite() & (sn >= 0) & (se >= 0) & (su >= 0)
-        ).fill_null(False)
-        ve = pl.select(pl.when(known).then(se * se).otherwise(ve)).to_series()
-        vn = pl.select(pl.when(known).then(sn * sn).otherwise(vn)).to_series()
-        vu = pl.select(pl.when(known).then(su * su).otherwise(vu)).to_series()
-    ctype = pl.select(pl.when(known).then(2).otherwise(1).cast(pl.Int64)).to_series()
-    return ve, vn, vu, ctype
+    if not all(c in columns for c in _SIGMA_COLUMNS):
+        return ve, vn, vu, pl.repeat(1, pl.len(), dtype=pl.Int64)
+    sn, se, su = (pl.col(c) for c in _SIGMA_COLUMNS)
+    known = (
+        sn.is_finite() & se.is_finite() & su.is_finite() & (sn >= 0) & (se >= 0) & (su >= 0)
+    ).fill_null(False)
+    return (
+        pl.when(known).then(se * se).otherwise(ve),
+        pl.when(known).then(sn * sn).otherwise(vn),
+        pl.when(known).then(su * su).otherwise(vu),
+        pl.when(known).then(2).otherwise(1).cast(pl.Int64),
+    )
 
 
 def _rtk_channels(fixes: RtkFixes) -> list[ChannelStream]:
     d = fixes.data
     t = d["utc_ns"].to_numpy()
-    ve, vn, vu, ctype = _fix_covariance(d)
-    rgba = d["quality"].replace_strict(
-        _FIX_COLOUR, default=_FIX_COLOUR["none"], return_dtype=pl.Utf8
-    )
-    fix = pl.DataFrame({"sec": t // NS_PER_S, "nsec": t % NS_PER_S}).with_columns(
-        d["latitude_deg"].alias("latitude"),
-        d["longitude_deg"].alias("longitude"),
-        d["height_m"].alias("altitude"),
-        ve.cast(pl.Utf8).alias("ve"),
-        vn.cast(pl.Utf8).alias("vn"),
-        vu.cast(pl.Utf8).alias("vu"),
-        ctype.alias("ctype"),
-        rgba.alias("color"),
-    )
-    fix_frame = fix.select(
+    ve, vn, vu, ctype = _fix_covariance(d.columns)
+    # One query over the fixes (seconds and nanoseconds split in numpy: floor division).
+    fix_frame = d.select(
         pl.concat_str(
             [
                 pl.lit('{"sec":'),
-                pl.col("sec").cast(pl.Utf8),
+                pl.lit(pl.Series(t // NS_PER_S)).cast(pl.Utf8),
                 pl.lit(',"nsec":'),
-                pl.col("nsec").cast(pl.Utf8),
+                pl.lit(pl.Series(t % NS_PER_S)).cast(pl.Utf8),
                 pl.lit("}"),
             ]
         ).alias("timestamp"),
         pl.lit("rtk_antenna").alias("frame_id"),
-        "latitude",
-        "longitude",
-        "altitude",
+        pl.col("latitude_deg").alias("latitude"),
+        pl.col("longitude_deg").alias("longitude"),
+        pl.col("height_m").alias("altitude"),
         pl.concat_str(
-            [pl.lit("["), "ve", pl.lit(",0,0,0,"), "vn", pl.lit(",0,0,0,"), "vu", pl.lit("]")]
+            [
+                pl.lit("["),
+                ve.cast(pl.Utf8),
+                pl.lit(",0,0,0,"),
+                vn.cast(pl.Utf8),
+                pl.lit(",0,0,0,"),
+                vu.cast(pl.Utf8),
+                pl.lit("]"),
+            ]
         ).alias("position_covariance"),
-        pl.col("ctype").alias("position_covariance_type"),
-        "color",
+        ctype.alias("position_covariance_type"),
+        pl.col("quality")
+        .replace_strict(_FIX_COLOUR, default=_FIX_COLOUR["none"], return_dtype=pl.Utf8)
+        .alias("color"),
     )
     status_frame = d.select(
         "quality",
