@@ -370,9 +370,20 @@ def _fit(rate: Array, a: Array, b: Array | None) -> tuple[float, float, float, f
     return sse, corr, lever, float(coef[0])
 
 
-def _lead_cum(sig: _ImuSignal, grid: _RtkGrid, off_s: float, cfg: SyncConfig) -> Array:
-    tg = np.arange(grid.n) * RTK_DT_S
-    v = np.interp(sig.t_s + off_s, tg, np.nan_to_num(grid.speed, nan=0.0))
+def _lead_cum(sig: _ImuSignal, tg: Array, speed_mps: Array, off_s: float, cfg: SyncConfig) -> Array:
+    """The lever-arm signal's integral for offset ``off_s``; ``tg``: the grid's epoch
+    times (s), ``speed_mps``: its speed with NaN as 0.
+
+    The speed is interpolated on the grid epochs around the signal's own times only
+    (``np.interp`` is local: the same values as over the whole grid), so a block of a
+    long recording costs its own length, not the recording's.
+    """
+    q = sig.t_s + off_s
+    a, b = 0, tg.size
+    if q.size:
+        a = max(int(np.searchsorted(tg, q[0], side="right")) - 1, 0)
+        b = min(int(np.searchsorted(tg, q[-1], side="left")) + 1, tg.size)
+    v = np.interp(q, tg[a:b], speed_mps[a:b])
     lead = np.where(
         v > cfg.moving_speed_mps, sig.yaw_rps / np.maximum(v, cfg.moving_speed_mps), 0.0
     )
@@ -390,14 +401,15 @@ def _refine(
     lead: bool,
 ) -> tuple[Array, Array, Array]:
     """Search offsets around ``center_s``: (offsets, sse, corr, lever) arrays."""
-    tg = np.arange(grid.n) * RTK_DT_S
+    tg = np.arange(grid.n, dtype=np.float64) * RTK_DT_S
     offs = center_s + np.arange(-half_s, half_s + step_s / 2, step_s)
     out = np.full((offs.size, 3), np.nan)
-    r = grid.rate[use]
+    r, tg_use = grid.rate[use], tg[use]
+    speed = np.nan_to_num(grid.speed, nan=0.0) if lead else grid.speed
     for i, off in enumerate(offs):
-        tq = tg[use] - off
+        tq = tg_use - off
         a = _op(sig.heading_int, sig.t_s, tq)
-        b = _op(_lead_cum(sig, grid, off, cfg), sig.t_s, tq) if lead else None
+        b = _op(_lead_cum(sig, tg, speed, off, cfg), sig.t_s, tq) if lead else None
         sse, corr, lever, _ = _fit(r, a, b)
         out[i] = (sse, corr, lever)
     return offs, out[:, 0], out[:, 1:]
