@@ -105,14 +105,9 @@ def _engine(kind: str, jobs: int) -> Engine | None:
 
 
 def _pipeline(pipeline: Path | Pipeline, data: Path | None, check_sources: bool = True) -> Pipeline:
-    from morpinet_data.pipeline import Pipeline, load_pipeline
+    from morpinet_data.pipeline import as_pipeline
 
-    if isinstance(pipeline, Pipeline):
-        return pipeline
-    need_file(Path(pipeline), "pipeline file")
-    return load_pipeline(
-        Path(pipeline), data_root=data if data and str(data) else None, check_sources=check_sources
-    )
+    return as_pipeline(pipeline, data, check_sources)
 
 
 # ---------------------------------------------------------------------------
@@ -428,15 +423,9 @@ def plan(
     project: Path | None = None,
 ) -> str:
     """The make rules that build a pipeline's dataset; ``stamps``: also write its stamps."""
-    from morpinet_data.pipeline import Pipeline
-    from morpinet_data.plan import make_fragment, plan_text, write_stamps
+    from morpinet_data.plan import plan_text
 
-    root = (project or Path.cwd()).resolve()
-    if not isinstance(pipeline, Pipeline):
-        return plan_text(Path(pipeline), data, stamps, root)
-    if stamps is not None:
-        write_stamps(pipeline, Path(stamps))
-    return make_fragment(pipeline, root)
+    return plan_text(pipeline, data, stamps, (project or Path.cwd()).resolve())
 
 
 # ---------------------------------------------------------------------------

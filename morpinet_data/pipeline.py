@@ -28,7 +28,7 @@ from typing import Any
 
 import yaml
 
-from morpinet_data.errors import MorpinetError, PipelineError
+from morpinet_data.errors import MorpinetError, PipelineError, need_file
 from morpinet_data.ingest.published_layout import (
     SAMPLES_PER_EPOCH,
     published_files,
@@ -45,6 +45,7 @@ __all__ = [
     "RawSource",
     "Recording",
     "WindowConfig",
+    "as_pipeline",
     "load_pipeline",
     "read_yaml_document",
 ]
@@ -614,6 +615,22 @@ def load_pipeline(
         data_root=data,
         training_config=built.get("training"),
         evaluation_config=built.get("evaluation"),
+    )
+
+
+def as_pipeline(
+    pipeline: Path | Pipeline, data_root: Path | None = None, check_sources: bool = True
+) -> Pipeline:
+    """``pipeline`` itself, or the pipeline file it names loaded (:func:`load_pipeline`;
+    a missing file is one error naming it, an empty ``data_root`` is none): how every
+    verb takes its pipeline argument."""
+    if isinstance(pipeline, Pipeline):
+        return pipeline
+    need_file(Path(pipeline), "pipeline file")
+    return load_pipeline(
+        Path(pipeline),
+        data_root=data_root if data_root and str(data_root) else None,
+        check_sources=check_sources,
     )
 
 

@@ -148,14 +148,14 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def plan_text(pipeline: Path, data: Path | None, stamps: Path | None, project: Path) -> str:
-    """The make rules of the pipeline file ``pipeline`` (its sources checked under
+def plan_text(
+    pipeline: Path | Pipeline, data: Path | None, stamps: Path | None, project: Path
+) -> str:
+    """The make rules of ``pipeline`` (a file: loaded, its sources checked under
     ``data``); ``stamps``: also write its stamps there (:func:`write_stamps`)."""
-    from morpinet_data.errors import need_file
-    from morpinet_data.pipeline import load_pipeline
+    from morpinet_data.pipeline import as_pipeline
 
-    need_file(Path(pipeline), "pipeline file")
-    pipe = load_pipeline(Path(pipeline), data_root=data if data and str(data) else None)
+    pipe = as_pipeline(pipeline, data)
     if stamps is not None:
         write_stamps(pipe, Path(stamps))
     return make_fragment(pipe, project)
