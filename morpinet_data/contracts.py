@@ -353,6 +353,12 @@ def raw_imu_msg(columns: pl.DataFrame) -> bytes | None:
     order, named and typed as the reader gives them (units in the names: sensor frame,
     native units); None where a column is not numeric (a ``Label``) or its name is not
     a ROS 2 field name: those exports' messages stay JSON."""
+    typed = _raw_imu_type(columns)
+    return typed[0] if typed is not None else None
+
+
+def _raw_imu_type(columns: pl.DataFrame) -> tuple[bytes, FlatMessage] | None:
+    """:func:`raw_imu_msg`'s definition and the flat type it parses to (parsed once)."""
     lines = [
         f"# {SCHEMA_RAW_IMU_ROS2}: one Movella DOT sample as exported, sensor frame (z up),",
         "# native units (in each field's name); the fields are the export's columns.",
@@ -364,10 +370,9 @@ def raw_imu_msg(columns: pl.DataFrame) -> bytes | None:
         lines.append(f"{kind} {name}")
     text = "\n".join(lines) + "\n"
     try:
-        parse_flat_msg(text)
+        return text.encode(), parse_flat_msg(text)
     except ValueError:
         return None
-    return text.encode()
 
 
 def encode_export(export: DotExport) -> EncodedExport:
@@ -377,11 +382,11 @@ def encode_export(export: DotExport) -> EncodedExport:
     (:func:`raw_imu_msg`); JSON (``morpinet.RawImu``) for an export with a text column.
     """
     columns = export.data.drop("line", "device_time_ns")
-    text = raw_imu_msg(columns)
-    if text is None:
+    typed = _raw_imu_type(columns)
+    if typed is None:
         return EncodedExport(export, json_payloads(columns), file_record(export.path))
-    cols = {n: columns[n].to_numpy() for n in columns.columns}
-    payloads = _cdr_payloads(parse_flat_msg(text.decode()), cols)
+    text, msg = typed
+    payloads = _cdr_payloads(msg, {n: columns[n].to_numpy() for n in columns.columns})
     return EncodedExport(export, payloads, file_record(export.path), text)
 
 
