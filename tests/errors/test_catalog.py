@@ -18,6 +18,7 @@ import shutil
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -201,48 +202,61 @@ def _metadata_changed(src: Path, dst: Path, old: bytes, new: bytes) -> Path:
     return dst
 
 
-def _foreign_raw_mcap(c: Ctx, drop: str) -> Path:
-    """The raw MCAP rewritten by the reference writer with field ``drop`` removed from
-    every IMU message (a file from another tool that claims the raw contract), its IMU
-    channels as JSON (the v1 contract, with its JSON Schema)."""
+def _rewritten_raw_mcap(
+    c: Ctx,
+    imu_schema: Callable[[Any], tuple[str, str, bytes, str]],
+    imu_message: Callable[[Any, bytes], bytes],
+) -> Path:
+    """The raw MCAP rewritten by the reference writer (a file from another tool that
+    claims the raw contract): each ``/imu/`` channel takes ``imu_schema(its schema)``
+    (schema name, schema encoding, schema data, message encoding) and each of its
+    messages ``imu_message(its schema, its data)``; the rest as it was."""
     from mcap.reader import make_reader
     from mcap.writer import Writer
 
     out = c.d / "foreign.mcap"
     with open(c.real.raw_mcap, "rb") as f, open(out, "wb") as g:
         reader = make_reader(f)
-        w = Writer(g)
-        w.start(profile="", library="another tool")
-        ids: dict[int, int] = {}
-        schemas: dict[int, int] = {}
         summary = reader.get_summary()
         assert summary is not None
-        json_schema = w.register_schema(
-            "morpinet.RawImu", "jsonschema", schema_bytes("morpinet.RawImu")
-        )
-        for sid, s in summary.schemas.items():
-            schemas[sid] = w.register_schema(s.name, s.encoding, s.data)
+        w = Writer(g)
+        w.start(profile="", library="another tool")
+        sids = {
+            sid: w.register_schema(s.name, s.encoding, s.data) for sid, s in summary.schemas.items()
+        }
+        imu_sids: dict[tuple[str, str, bytes], int] = {}
+        cids: dict[int, int] = {}
         for cid, ch in summary.channels.items():
-            imu_cdr = ch.topic.startswith("/imu/") and ch.message_encoding == "cdr"
-            ids[cid] = w.register_channel(
-                ch.topic,
-                "json" if imu_cdr else ch.message_encoding,
-                json_schema if imu_cdr else schemas.get(ch.schema_id, 0),
-                ch.metadata,
-            )
+            enc, sid = ch.message_encoding, sids.get(ch.schema_id, 0)
+            if ch.topic.startswith("/imu/"):
+                name, s_enc, data, enc = imu_schema(summary.schemas[ch.schema_id])
+                if (name, s_enc, data) not in imu_sids:
+                    imu_sids[(name, s_enc, data)] = w.register_schema(name, s_enc, data)
+                sid = imu_sids[(name, s_enc, data)]
+            cids[cid] = w.register_channel(ch.topic, enc, sid, ch.metadata)
         for rec in reader.iter_metadata():
             w.add_metadata(rec.name, rec.metadata)
         for schema, ch, msg in reader.iter_messages():
-            data = msg.data
-            if ch.topic.startswith("/imu/"):
-                if ch.message_encoding == "cdr":
-                    data = json_from_cdr(schema.data, data)
-                obj = json.loads(data)
-                obj.pop(drop, None)
-                data = json.dumps(obj).encode()
-            w.add_message(ids[ch.id], msg.log_time, data, msg.publish_time, msg.sequence)
+            data = imu_message(schema, msg.data) if ch.topic.startswith("/imu/") else msg.data
+            w.add_message(cids[ch.id], msg.log_time, data, msg.publish_time, msg.sequence)
         w.finish()
     return out
+
+
+def _foreign_raw_mcap(c: Ctx, drop: str) -> Path:
+    """The raw MCAP rewritten by another tool with field ``drop`` removed from every IMU
+    message, its IMU channels as JSON (the v1 contract, with its JSON Schema)."""
+    v1 = ("morpinet.RawImu", "jsonschema", schema_bytes("morpinet.RawImu"), "json")
+
+    def schema(s: Any) -> tuple[str, str, bytes, str]:
+        return v1 if s.encoding == "ros2msg" else (s.name, s.encoding, s.data, "json")
+
+    def message(s: Any, data: bytes) -> bytes:
+        obj = json.loads(json_from_cdr(s.data, data) if s.encoding == "ros2msg" else data)
+        obj.pop(drop, None)
+        return json.dumps(obj).encode()
+
+    return _rewritten_raw_mcap(c, schema, message)
 
 
 # --------------------------------------------------------------------------- ingest
@@ -607,42 +621,25 @@ def _(c: Ctx) -> Case:
 @case("sync", "foreign cdr mcap without packet_counter")
 def _(c: Ctx) -> Case:
     """The IMU channels as CDR of a flat type without packet_counter (its .msg says so)."""
-    from mcap.reader import make_reader
-    from mcap.writer import Writer
+    from morpinet_data.cdr import FlatMessage, encode_flat, parse_flat_msg
 
-    from morpinet_data.cdr import encode_flat, parse_flat_msg
+    def no_counter(text: bytes) -> bytes:
+        lines = [ln for ln in text.decode().splitlines() if "packet_counter" not in ln]
+        return ("\n".join(lines) + "\n").encode()
 
-    out = c.d / "foreign.mcap"
-    with open(c.real.raw_mcap, "rb") as f, open(out, "wb") as g:
-        reader = make_reader(f)
-        summary = reader.get_summary()
-        assert summary is not None
-        w = Writer(g)
-        w.start(profile="", library="another tool")
-        types: dict[int, tuple[object, object]] = {}
-        sids: dict[int, int] = {}
-        for sid, sc in summary.schemas.items():
-            data = sc.data
-            if sc.encoding == "ros2msg":
-                old = parse_flat_msg(sc.data.decode())
-                lines = [ln for ln in sc.data.decode().splitlines() if "packet_counter" not in ln]
-                data = ("\n".join(lines) + "\n").encode()
-                types[sid] = (old, parse_flat_msg(data.decode()))
-            sids[sid] = w.register_schema(sc.name, sc.encoding, data)
-        cids = {
-            cid: w.register_channel(ch.topic, ch.message_encoding, sids[ch.schema_id], ch.metadata)
-            for cid, ch in summary.channels.items()
-        }
-        for rec in reader.iter_metadata():
-            w.add_metadata(rec.name, rec.metadata)
-        for sc, ch, msg in reader.iter_messages():
-            data = msg.data
-            if sc.id in types:
-                old, new = types[sc.id]
-                row = old.decode_one(data)  # type: ignore[attr-defined]
-                data = encode_flat(new, {k: [v] for k, v in row.items()}).tobytes()  # type: ignore[arg-type]
-            w.add_message(cids[ch.id], msg.log_time, data, msg.publish_time, msg.sequence)
-        w.finish()
+    types: dict[bytes, tuple[FlatMessage, FlatMessage]] = {}  # schema data -> (old, new)
+
+    def message(s: Any, data: bytes) -> bytes:
+        if s.data not in types:
+            types[s.data] = (
+                parse_flat_msg(s.data.decode()),
+                parse_flat_msg(no_counter(s.data).decode()),
+            )
+        old, new = types[s.data]
+        row = old.decode_one(data)
+        return encode_flat(new, {k: [v] for k, v in row.items()}).tobytes()  # type: ignore[arg-type]
+
+    out = _rewritten_raw_mcap(c, lambda s: (s.name, s.encoding, no_counter(s.data), "cdr"), message)
     return Case(["sync", out, "--out", c.d / "s.mcap"], ["foreign.mcap", "packet_counter"])
 
 
