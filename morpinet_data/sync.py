@@ -291,6 +291,8 @@ class _RtkGrid:
     quality: npt.NDArray[np.str_]  # (n,) quality, "none" where missing
     ned: Array  # (n, 3) about the first fix, NaN where missing
     speed: Array  # (n,) m/s, NaN where not computable
+    speed0: Array  # (n,) m/s, ``speed`` with NaN as 0
+    t_s: Array  # (n,) epoch times s from the first fix
     rate: Array  # (n,) course rate rad/s, NaN where not computable
     lat: Array
     lon: Array
@@ -337,6 +339,8 @@ def _rtk_grid(rec: RawRecording) -> _RtkGrid:
         quality=quality.astype(str),
         ned=ned,
         speed=speed,
+        speed0=np.nan_to_num(speed, nan=0.0),
+        t_s=np.arange(n, dtype=np.float64) * RTK_DT_S,
         rate=rate,
         lat=lat,
         lon=lon,
@@ -390,28 +394,34 @@ def _lead_cum(sig: _ImuSignal, tg: Array, speed_mps: Array, off_s: float, cfg: S
     return cumtrapz(lead, np.diff(sig.t_s))
 
 
+# A fitted block's clock offset is known to about this (s): the slack of the search
+# window it sets for its neighbours (block offsets scatter 0.1-1 ms about the drift line).
+_NEIGHBOUR_TOL_S = 0.02
+
+
+def _offsets(center_s: float, half_s: float, step_s: float) -> Array:
+    """The search grid ``center_s - half_s .. center_s + half_s`` in steps of ``step_s`` (s)."""
+    out: Array = center_s + np.arange(-half_s, half_s + step_s / 2, step_s)
+    return out
+
+
 def _refine(
     sig: _ImuSignal,
     grid: _RtkGrid,
-    use: npt.NDArray[np.bool_],
-    center_s: float,
-    half_s: float,
-    step_s: float,
+    use: npt.NDArray[np.bool_] | npt.NDArray[np.int64],
+    offs: Array,
     cfg: SyncConfig,
     lead: bool,
 ) -> tuple[Array, Array, Array]:
-    """Search offsets around ``center_s``: (offsets, sse, corr, lever) arrays."""
-    tg = np.arange(grid.n, dtype=np.float64) * RTK_DT_S
-    offs = center_s + np.arange(-half_s, half_s + step_s / 2, step_s)
+    """Fit each clock offset of ``offs`` (s) on the grid epochs ``use`` (a mask or
+    indices): (offsets, sse, corr and lever arrays)."""
     out = np.full((offs.size, 3), np.nan)
-    r, tg_use = grid.rate[use], tg[use]
-    speed = np.nan_to_num(grid.speed, nan=0.0) if lead else grid.speed
+    r, tg_use = grid.rate[use], grid.t_s[use]
     for i, off in enumerate(offs):
         tq = tg_use - off
         a = _op(sig.heading_int, sig.t_s, tq)
-        b = _op(_lead_cum(sig, tg, speed, off, cfg), sig.t_s, tq) if lead else None
-        sse, corr, lever, _ = _fit(r, a, b)
-        out[i] = (sse, corr, lever)
+        b = _op(_lead_cum(sig, grid.t_s, grid.speed0, off, cfg), sig.t_s, tq) if lead else None
+        out[i] = _fit(r, a, b)[:3]
     return offs, out[:, 0], out[:, 1:]
 
 
@@ -424,49 +434,103 @@ def _segment_offsets(
     cfg: SyncConfig,
 ) -> list[tuple[float, float, int]]:
     """Clock offset of each ``drift_segment_s`` block of moving epochs: (offset s,
-    device time s of the block's mean epoch, epochs), for blocks of at least 10 s of motion.
+    device time s of the block's mean epoch, epochs), for blocks of at least 10 s of
+    motion, in time order.
 
-    Each block is fitted alone (a block's offset differs from ``best`` by the drift
-    times its distance from the middle: up to ``drift_max_ppm``), on the IMU samples
-    around it only (the cumulative signals restart there; ``_op``'s second
-    difference cancels the constant), medium grid, then fine.
+    ``best``, the offset fitted on the whole motion, is the offset of some part of it,
+    so a block's offset is within ``drift_max_ppm`` times its distance to the farthest
+    moving epoch of ``best``; and within that times their distance (plus
+    ``_NEIGHBOUR_TOL_S``) of a block already fitted. The blocks are fitted from the
+    middle outwards, each on the medium grid where both bounds allow, then on the fine
+    grid: a few offsets per block, so the cost grows with the recording's length, not
+    with its square. A block whose medium minimum lies on the edge of its neighbour's
+    window is searched again over the whole first bound. Each block is fitted on the
+    IMU samples around it only (the cumulative signals restart there; ``_op``'s
+    second difference cancels the constant).
     """
     t_epoch = moving_idx * RTK_DT_S
     block = ((t_epoch - t_epoch[0]) // cfg.drift_segment_s).astype(np.int64)
-    out = []
+    ppm = cfg.drift_max_ppm * 1e-6
+    first_s, last_s = t_epoch[0] - best, t_epoch[-1] - best
+    todo = []
     for b in np.unique(block):
         idx = moving_idx[block == b]
-        if idx.size * RTK_DT_S < 10.0:
-            continue
-        t_dev = float(np.mean(idx) * RTK_DT_S - best)
-        half = max(0.02, cfg.drift_max_ppm * 1e-6 * abs(t_dev - mid_s))
-        lo = idx[0] * RTK_DT_S - best - half - 1.0
-        hi = idx[-1] * RTK_DT_S - best + half + 1.0
-        a, z = np.searchsorted(sig.t_s, [lo, hi])
-        sub = replace(
-            sig, t_s=sig.t_s[a:z], yaw_rps=sig.yaw_rps[a:z], heading_int=sig.heading_int[a:z]
-        )
-        use = np.zeros(grid.n, bool)
-        use[idx] = True
-        o, sse, _ = _refine(sub, grid, use, best, half, cfg.medium_step_s, cfg, lead=True)
+        if idx.size * RTK_DT_S >= 10.0:
+            todo.append((idx, float(np.mean(idx) * RTK_DT_S - best)))
+    todo.sort(key=lambda item: abs(item[1] - mid_s))
+    fitted: list[tuple[float, float, int]] = []
+    for idx, t_dev in todo:
+        half = max(0.02, ppm * max(t_dev - first_s, last_s - t_dev))
+        whole = _offsets(best, half, cfg.medium_step_s)
+        offs = whole
+        if fitted:
+            near_off, near_t, _ = min(fitted, key=lambda f: abs(f[1] - t_dev))
+            reach = ppm * abs(t_dev - near_t) + _NEIGHBOUR_TOL_S
+            offs = whole[np.abs(whole - near_off) <= reach]
+        sub = _around(sig, idx, offs, cfg)
+        o, sse, _ = _refine(sub, grid, idx, offs, cfg, lead=True)
+        if offs.size < whole.size and (
+            offs.size < 3 or np.isnan(sse).all() or int(np.nanargmin(sse)) in (0, offs.size - 1)
+        ):
+            sub = _around(sig, idx, whole, cfg)
+            o, sse, _ = _refine(sub, grid, idx, whole, cfg, lead=True)
         if np.isnan(sse).all():
             continue
         center = float(o[int(np.nanargmin(sse))])
-        o, sse, _ = _refine(
-            sub, grid, use, center, 3 * cfg.medium_step_s, cfg.fine_step_s, cfg, lead=True
-        )
-        out.append((_parabola_min(o, sse), t_dev, int(idx.size)))
-    return out
+        fine = _offsets(center, 3 * cfg.medium_step_s, cfg.fine_step_s)
+        o, sse, _ = _refine(sub, grid, idx, fine, cfg, lead=True)
+        fitted.append((_parabola_min(o, sse), t_dev, int(idx.size)))
+    return sorted(fitted, key=lambda f: f[1])
 
 
-def _weighted_slope(points: list[tuple[float, float, int]]) -> tuple[float, float]:
-    """Least-squares slope of offset on time, each point weighted by its epochs (s/s),
-    and the weighted RMS of the offsets about the fitted line (s)."""
+def _around(
+    sig: _ImuSignal, idx: npt.NDArray[np.int64], offs: Array, cfg: SyncConfig
+) -> _ImuSignal:
+    """The IMU samples that grid epochs ``idx`` meet at offsets ``offs`` (s), and the
+    fine search about them, with 1 s to spare (for ``_op``'s 0.2 s differences)."""
+    spare = 1.0 + 3 * cfg.medium_step_s
+    top, bottom = (float(offs.max()), float(offs.min())) if offs.size else (0.0, 0.0)
+    lo = idx[0] * RTK_DT_S - top - spare
+    hi = idx[-1] * RTK_DT_S - bottom + spare
+    a, z = np.searchsorted(sig.t_s, [lo, hi])
+    return replace(
+        sig, t_s=sig.t_s[a:z], yaw_rps=sig.yaw_rps[a:z], heading_int=sig.heading_int[a:z]
+    )
+
+
+def _drifted_offset(
+    sig: _ImuSignal,
+    grid: _RtkGrid,
+    use: npt.NDArray[np.bool_],
+    slope: float,
+    mid_s: float,
+    guess_s: float,
+    cfg: SyncConfig,
+) -> float:
+    """The clock offset (s) at device time ``mid_s`` fitted on the whole motion with
+    the IMU's time corrected by the drift ``slope`` (s/s) about ``mid_s``: fine grid
+    about ``guess_s``."""
+    warped = replace(sig, t_s=sig.t_s + slope * (sig.t_s - mid_s))
+    offs = _offsets(guess_s, 3 * cfg.medium_step_s, cfg.fine_step_s)
+    o, sse, _ = _refine(warped, grid, use, offs, cfg, lead=True)
+    return guess_s if np.isnan(sse).all() else _parabola_min(o, sse)
+
+
+def _weighted_line(
+    points: list[tuple[float, float, int]], at_s: float
+) -> tuple[float, float, float]:
+    """Least-squares line of offset on time, each point weighted by its epochs: its
+    slope (s/s), its value at ``at_s`` (s) and the weighted RMS of the offsets about
+    it (s)."""
     off, t, w = (np.array(c, dtype=np.float64) for c in zip(*points, strict=True))
     tm, om = np.average(t, weights=w), np.average(off, weights=w)
     slope = float(np.sum(w * (t - tm) * (off - om)) / np.sum(w * (t - tm) ** 2))
     resid = off - om - slope * (t - tm)
-    return slope, float(np.sqrt(np.average(resid * resid, weights=w)))
+    return (
+        slope,
+        float(om + slope * (at_s - tm)),
+        float(np.sqrt(np.average(resid * resid, weights=w))),
+    )
 
 
 def _parabola_min(x: Array, y: Array) -> float:
@@ -590,7 +654,7 @@ def _clock_for(
     if good.sum() < 20:
         vmax = np.nanmax(grid.speed) if np.isfinite(grid.speed).any() else 0.0
         n_fixed = int((grid.quality == "fixed").sum())
-        n_moving = int((np.nan_to_num(grid.speed) > cfg.moving_speed_mps).sum())
+        n_moving = int((grid.speed0 > cfg.moving_speed_mps).sum())
         if n_fixed < 20:
             counts = ", ".join(
                 f"{q} {int((grid.quality[grid.have] == q).sum())}"
@@ -625,23 +689,28 @@ def _clock_for(
     second = float(ncc[far].max()) if far.any() else 0.0
     margin = float((ncc[ic] - max(second, 0.0)) / ncc[ic]) if ncc[ic] > 0 else 0.0
     offs_m, sse_m, cl_m = _refine(
-        sig, grid, good, float(coarse_off[ic]), cfg.medium_half_s, cfg.medium_step_s, cfg, lead=True
+        sig,
+        grid,
+        good,
+        _offsets(float(coarse_off[ic]), cfg.medium_half_s, cfg.medium_step_s),
+        cfg,
+        lead=True,
     )
     center = float(offs_m[int(np.nanargmin(sse_m))])
     offs_f, sse_f, cl_f = _refine(
-        sig, grid, good, center, 3 * cfg.medium_step_s, cfg.fine_step_s, cfg, lead=True
+        sig, grid, good, _offsets(center, 3 * cfg.medium_step_s, cfg.fine_step_s), cfg, lead=True
     )
     best = _parabola_min(offs_f, sse_f)
     j = int(np.nanargmin(np.abs(offs_f - best)))
     corr, lever = float(cl_f[j, 0]), float(cl_f[j, 1])
     # The plain yaw-rate fit, for the report (how much the lead term moves the lag).
     offs_n, sse_n, _ = _refine(
-        sig, grid, good, center, cfg.medium_half_s / 2, cfg.medium_step_s, cfg, lead=False
+        sig, grid, good, _offsets(center, cfg.medium_half_s / 2, cfg.medium_step_s), cfg, lead=False
     )
     plain = _parabola_min(offs_n, sse_n)
     resid = float(np.sqrt(np.nanmin(sse_f) / good.sum()))
     # Motion onsets as a cross-check.
-    rtk_moving = np.flatnonzero(np.nan_to_num(grid.speed) > cfg.moving_speed_mps)
+    rtk_moving = np.flatnonzero(grid.speed0 > cfg.moving_speed_mps)
     onset_off = (
         float(rtk_moving[0] * RTK_DT_S - sig.t_s[sig.motion[0]]) if rtk_moving.size else None
     )
@@ -649,18 +718,22 @@ def _clock_for(
     moving_idx = np.flatnonzero(good)
     duration = (moving_idx[-1] - moving_idx[0]) * RTK_DT_S
     mid_s = float(np.mean(moving_idx) * RTK_DT_S - best)
-    drift_ppm, observable, blocks, drift_resid = 0.0, False, 0, None
+    drift_ppm, observable, blocks, drift_resid, mid_off = 0.0, False, 0, None, best
     if duration >= cfg.drift_min_motion_s:
         segs = _segment_offsets(sig, grid, moving_idx, best, mid_s, cfg)
         if len(segs) >= 2 and segs[-1][1] - segs[0][1] >= cfg.drift_min_motion_s / 2:
-            slope, resid_s = _weighted_slope(segs)
+            # With a drifting clock the whole motion's fit (``best``) is a compromise
+            # between its parts: the offset at the middle is fitted again on the
+            # IMU time corrected by the drift, about the blocks' line.
+            slope, mid_off, resid_s = _weighted_line(segs, mid_s)
+            mid_off = _drifted_offset(sig, grid, good, slope, mid_s, mid_off, cfg)
             drift_ppm, observable = slope * 1e6, True
             blocks, drift_resid = len(segs), resid_s * 1e3
     confidence = (
         max(0.0, corr) * min(1.0, margin / cfg.min_margin) if cfg.min_margin > 0 else max(0.0, corr)
     )
     mid_dev_ns = dev0_ns + round(mid_s * 1e9)
-    offset_ns = grid.utc0_ns + round((mid_s + best) * 1e9) - mid_dev_ns
+    offset_ns = grid.utc0_ns + round((mid_s + mid_off) * 1e9) - mid_dev_ns
     curves[imu_id] = {
         "coarse_offset_s": coarse_off[physical],
         "coarse_ncc": ncc[physical],
@@ -927,7 +1000,7 @@ def synchronize(rec: RawRecording, cfg: SyncConfig | None = None) -> SyncResult:
     }
     for w in warnings:
         log.warning("%s", w)
-    moving_fixed = (grid.quality == "fixed") & (np.nan_to_num(grid.speed) > cfg.moving_speed_mps)
+    moving_fixed = (grid.quality == "fixed") & (grid.speed0 > cfg.moving_speed_mps)
     curves["epoch_rate"] = np.where(moving_fixed[k_out], grid.rate[k_out], np.nan)
     curves["epoch_ns"] = epoch_ns
     curves["ref"] = ref_id

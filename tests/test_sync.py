@@ -273,3 +273,39 @@ def test_clock_drift_of_a_long_recording_is_recovered(tmp_path, ppm):
     # one block per copy's motion, all on the fitted line
     assert clock.drift_blocks == 4 and clock.drift_residual_ms is not None
     assert clock.drift_residual_ms < 1.0
+
+
+def _long_raw(tmp: Path, copies: int, ppm: float) -> Path:
+    """The sample's g_4 export and RTK log repeated ``copies`` times (bench/growth.py),
+    SampleTimeFine running ``ppm`` fast about its first sample, as a raw MCAP."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+    import growth
+
+    sample = Path(__file__).resolve().parents[1] / "data" / "sample"
+    work = tmp / f"x{copies}_{ppm:+.0f}"
+    dot, log, _ = growth.long_recording(
+        sample / "raw_imu_g_4.csv.gz", sample / "rtk_g.nmea.gz", copies, work, drift_ppm=ppm
+    )
+    raw = work / "raw.mcap"
+    write_raw_mcap(raw, f"x{copies}", [read_dot_csv(dot, "4")], read_rtk_log(log))
+    return raw
+
+
+@pytest.mark.parametrize("ppm", [-190.0, 100.0])
+def test_a_strongly_drifting_clock_of_a_49_min_recording_lands_every_sample(tmp_path, ppm):
+    """16 copies (49 min), the clock ``ppm`` off: at the ends the offset is 0.3-0.5 s
+    away from the middle's, so the whole motion's single-offset fit is a compromise.
+    The truth is the 1x recording's clock (no drift) through the generator's stretch:
+    a sample at device time t was recorded at unstretched t0 + (t - t0) / (1 + ppm).
+    The former search (each block within ``drift_max_ppm`` of that compromise, and the
+    compromise taken as the middle's offset) was 171 ms off for -190 and 31 ms for +100."""
+    ref = synchronize(read_raw(_long_raw(tmp_path, 1, 0.0))).clocks["4"]
+    rec = read_raw(_long_raw(tmp_path, 16, ppm))
+    clock = synchronize(rec).clocks["4"]
+    assert clock.drift_observable and clock.drift_blocks >= 16
+    assert abs(clock.drift_ppm + ppm) < 3.0, clock.drift_ppm
+    dev = rec.imus["4"].device_time_ns[::120]
+    t0 = int(rec.imus["4"].device_time_ns[0])
+    unstretched = t0 + np.rint((dev - t0) / (1.0 + ppm * 1e-6)).astype(np.int64)
+    err_ms = (clock.to_utc_ns(dev) - ref.to_utc_ns(unstretched)) / 1e6
+    assert np.abs(err_ms).max() < 4.0, (err_ms.min(), err_ms.max())  # half a 120 Hz sample
