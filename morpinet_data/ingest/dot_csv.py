@@ -279,7 +279,7 @@ def _check_utf8(raw: bytes, path: Path) -> None:
 
 
 def _check_finite(
-    df: pl.DataFrame, headers: list[str], body: bytes, first_line_no: int, path: Path
+    df: pl.DataFrame, headers: list[str], body: bytes | memoryview, first_line_no: int, path: Path
 ) -> None:
     """Raise ``FILE:LINE`` at the first row with NaN or infinity (``nan``, ``inf`` in the text).
 
@@ -293,7 +293,7 @@ def _check_finite(
         return
     i = int(np.flatnonzero(bad.to_numpy())[0])
     starts, ends = _line_bounds(body)
-    values = _fields(body[int(starts[i]) : int(ends[i])].decode("utf-8", "replace"))
+    values = _fields(bytes(body[int(starts[i]) : int(ends[i])]).decode("utf-8", "replace"))
     problems = [
         f"{h}={values[headers.index(h)]!r}"
         for h in floats
@@ -337,7 +337,7 @@ def unwrap_packet_counter(
     return out
 
 
-def _line_bounds(body: bytes) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]:
+def _line_bounds(body: bytes | memoryview) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]:
     arr = np.frombuffer(body, dtype=np.uint8)
     nl = np.flatnonzero(arr == 10)
     starts = np.concatenate([[0], nl + 1]).astype(np.int64)
@@ -365,40 +365,53 @@ def _row_schema(headers: list[str], trail: bool) -> dict[str, pl.DataType]:
     return schema
 
 
-def _parse_regular(body: bytes, headers: list[str]) -> tuple[pl.DataFrame, bytes, int, bool] | None:
-    """The rows of a regular export without the line-by-line checks, else ``None``.
+def _parse_regular(
+    raw: bytes, start: int, headers: list[str]
+) -> tuple[pl.DataFrame, int, bool] | None:
+    """The rows of a regular export without the line-by-line checks, else ``None``;
+    ``raw[start:]`` holds the rows (``start`` just after a newline).
 
     Regular: every field numeric (no ``Label``), the first and last lines alike in
-    their trailing separator, and a strict parse (every line's fields, every value a
-    number) gives one row per line and nothing after the trailing separators. Then
-    each line has the header's field count, as :func:`read_dot_csv`'s checks would
-    find; the final line alone is examined (a cut-off one is dropped as they drop
-    it). Anything else returns ``None``: the checks then run and name the line.
+    their trailing separator, no blank line inside, and a strict parse (every line's
+    fields, every value a number) gives one row per line and nothing after the
+    trailing separators. Then each line has the header's field count, as
+    :func:`read_dot_csv`'s checks would find; the final line alone is examined (a
+    cut-off one is dropped as they drop it). Anything else returns ``None``: the
+    checks then run and name the line.
 
     Returns:
-        (rows with ``headers`` columns, the body they came from, lines, whether the
-        final line was dropped as cut off).
+        (rows with ``headers`` columns, lines, whether the final line was dropped as
+        cut off).
     """
-    text = body.rstrip(b"\n")  # trailing blank lines are harmless
-    if not text or "Label" in headers:
+    # Offsets into ``raw`` rather than copies of it: a fresh 4 MB buffer costs more
+    # in page faults than the scans do.
+    end = len(raw)
+    while end > start and raw[end - 1] == 10:  # trailing blank lines are harmless
+        end -= 1
+    if end == start or "Label" in headers:
         return None
-    first_nl, last_nl = text.find(b"\n"), text.rfind(b"\n")
-    first, last = text[: first_nl if first_nl >= 0 else len(text)], text[last_nl + 1 :]
+    if raw.find(b"\n\n", start, end) >= 0:  # a blank line inside: the checks name it
+        return None
+    first_nl, last_nl = raw.find(b"\n", start, end), raw.rfind(b"\n", start, end)
+    first, last = raw[start : first_nl if first_nl >= 0 else end], raw[last_nl + 1 : end]
+    if last_nl < start:
+        last = raw[start:end]
     trail = _ends_with_comma(first)
     if _ends_with_comma(last) != trail:
         return None
-    n_lines = text.count(b"\n") + 1
     last_fields = last.count(b",") + 1 - int(trail)
     truncated = last_fields < len(headers)
-    if last_fields > len(headers) or (truncated and n_lines == 1):
+    if last_fields > len(headers) or (truncated and first_nl < 0):
         return None
-    if truncated:
-        text, n_lines = text[:last_nl], n_lines - 1
+    stop = last_nl if truncated else end
     schema = _row_schema(headers, trail)
     try:
         df = pl.read_csv(
-            io.BytesIO(text),
+            # polars skips the lines before ``start`` itself (quote_char=None: plain
+            # lines); only a cut-off final line or blank ones at the end need a copy.
+            io.BytesIO(raw if stop >= len(raw) - 1 else raw[:stop]),
             has_header=False,
+            skip_rows=raw.count(b"\n", 0, start),
             new_columns=list(schema),
             schema=schema,
             truncate_ragged_lines=False,
@@ -406,17 +419,17 @@ def _parse_regular(body: bytes, headers: list[str]) -> tuple[pl.DataFrame, bytes
         )
     except pl.exceptions.PolarsError:
         return None
-    if df.height != n_lines:  # e.g. a blank line inside
-        return None
+    n_lines = df.height  # without blank lines, one row per line
     numeric = [pl.col(c).is_null() for c in df.columns if c != "_trail"]
     if df.select(pl.any_horizontal(numeric).any()).item():  # a line with fewer fields
         return None
     if trail:  # a line with one more field and no trailing separator lands here
-        extra = df["_trail"].str.strip_chars().fill_null("").str.len_bytes().max()
-        if extra:
+        pad = pl.col("_trail")
+        padded = df.select(((pad == " ") | (pad == "")).fill_null(True).all()).item()
+        if not padded and df["_trail"].str.strip_chars().fill_null("").str.len_bytes().max():
             return None
         df = df.drop("_trail")
-    return df, text, n_lines, truncated
+    return df, n_lines, truncated
 
 
 def _note_truncated_final(report: DotIngestReport, path: Path, line_no: int) -> None:
@@ -586,19 +599,20 @@ def read_dot_csv(path: Path, imu_id: str | None = None) -> DotExport:
     for _ in range(header_idx + 1):
         nl = raw.find(b"\n", offset)
         offset = len(raw) if nl < 0 else nl + 1  # a header without its newline: no rows
-    body = raw[offset:]
-    if b"\r" in body:
-        body = body.replace(b"\r", b"")
+    if raw.find(b"\r", offset) >= 0:
+        raw, offset = raw[offset:].replace(b"\r", b""), 0
     first_line_no = header_idx + 2  # 1-based file line of body line 0
 
     report = DotIngestReport()
-    regular = _parse_regular(body, headers)
+    regular = _parse_regular(raw, offset, headers)
+    body: bytes | memoryview
     if regular is not None:  # the common case: no line-by-line scan of the text
-        df, body, n_lines, truncated_final = regular
+        df, n_lines, truncated_final = regular
+        body = memoryview(raw)[offset:]
         if truncated_final:
             _note_truncated_final(report, path, first_line_no + n_lines)
     else:
-        df, body, n_lines = _parse_checked(body, headers, path, first_line_no, report)
+        df, body, n_lines = _parse_checked(raw[offset:], headers, path, first_line_no, report)
     report.rows_read = n_lines + report.dropped_truncated_final
     _check_finite(df, headers, body, first_line_no, path)
     stf = df["SampleTimeFine"].to_numpy()

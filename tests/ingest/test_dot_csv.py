@@ -342,10 +342,10 @@ def test_regular_fast_path_equals_the_line_checks_on_mutated_exports(
             f.write_bytes(data)
             fast = _outcome(f)
             with monkeypatch.context() as m:
-                m.setattr(dot, "_parse_regular", lambda body, headers: None)
+                m.setattr(dot, "_parse_regular", lambda raw, start, headers: None)
                 checked = _outcome(f)
             assert _same_outcome(fast, checked), (k, fast[:2], checked[:2])
-            body = data[data.index(b"\n", data.index(b"PacketCounter")) + 1 :]
-            fast_taken += dot._parse_regular(body, list(dot_rows.columns)) is not None
+            start = data.index(b"\n", data.index(b"PacketCounter")) + 1
+            fast_taken += dot._parse_regular(data, start, list(dot_rows.columns)) is not None
         # both paths ran: the strict parse on the regular cases, the checks on the others
         assert 5 < fast_taken < len(cases) - 5
