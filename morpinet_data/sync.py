@@ -112,7 +112,8 @@ class SyncConfig:
             more than 1 s away.
         drift_min_motion_s: motion needed to estimate drift.
         drift_segment_s: drift is the slope of the clock offsets fitted on blocks of
-            this length (each with at least 10 s of motion).
+            this length, each starting at a moving epoch (and with at least 10 s of
+            motion).
         drift_max_ppm: largest drift searched for (sets each block's search range).
         per_sensor: align each IMU on its own even if they share a clock.
         force: write the output even when confidence is too low.
@@ -433,28 +434,27 @@ def _segment_offsets(
     mid_s: float,
     cfg: SyncConfig,
 ) -> list[tuple[float, float, int]]:
-    """Clock offset of each ``drift_segment_s`` block of moving epochs: (offset s,
-    device time s of the block's mean epoch, epochs), for blocks of at least 10 s of
-    motion, in time order.
+    """Clock offset of each ``drift_segment_s`` block of moving epochs
+    (:func:`_motion_blocks`): (offset s, device time s of the block's mean epoch,
+    epochs), for blocks of at least 10 s of motion, in time order.
 
     ``best``, the offset fitted on the whole motion, is the offset of some part of it,
     so a block's offset is within ``drift_max_ppm`` times its distance to the farthest
     moving epoch of ``best``; and within that times their distance (plus
     ``_NEIGHBOUR_TOL_S``) of a block already fitted. The blocks are fitted from the
     middle outwards, each on the medium grid where both bounds allow, then on the fine
-    grid: a few offsets per block, so the cost grows with the recording's length, not
+    grid within two medium steps of its best: a few offsets per block, so the cost grows with the recording's length, not
     with its square. A block whose medium minimum lies on the edge of its neighbour's
     window is searched again over the whole first bound. Each block is fitted on the
     IMU samples around it only (the cumulative signals restart there; ``_op``'s
     second difference cancels the constant).
     """
     t_epoch = moving_idx * RTK_DT_S
-    block = ((t_epoch - t_epoch[0]) // cfg.drift_segment_s).astype(np.int64)
     ppm = cfg.drift_max_ppm * 1e-6
     first_s, last_s = t_epoch[0] - best, t_epoch[-1] - best
     todo = []
-    for b in np.unique(block):
-        idx = moving_idx[block == b]
+    for a, z in _motion_blocks(t_epoch, cfg.drift_segment_s):
+        idx = moving_idx[a:z]
         if idx.size * RTK_DT_S >= 10.0:
             todo.append((idx, float(np.mean(idx) * RTK_DT_S - best)))
     todo.sort(key=lambda item: abs(item[1] - mid_s))
@@ -477,10 +477,25 @@ def _segment_offsets(
         if np.isnan(sse).all():
             continue
         center = float(o[int(np.nanargmin(sse))])
-        fine = _offsets(center, 3 * cfg.medium_step_s, cfg.fine_step_s)
+        fine = _offsets(center, 2 * cfg.medium_step_s, cfg.fine_step_s)
         o, sse, _ = _refine(sub, grid, idx, fine, cfg, lead=True)
         fitted.append((_parabola_min(o, sse), t_dev, int(idx.size)))
     return sorted(fitted, key=lambda f: f[1])
+
+
+def _motion_blocks(t_s: npt.NDArray[np.floating[Any]], length_s: float) -> list[tuple[int, int]]:
+    """Index ranges of the sorted epoch times ``t_s`` (s) in blocks of ``length_s``,
+    each starting at its first epoch: the first block at the first epoch, the next
+    at the first epoch after it ends. A drive that pauses starts a block when it
+    moves again, so a block is not cut into a few seconds at each end (a short fit
+    leans its own way) and the number of blocks follows the motion."""
+    out = []
+    a = 0
+    while a < t_s.size:
+        z = int(np.searchsorted(t_s, t_s[a] + length_s, side="left"))
+        out.append((a, z))
+        a = z
+    return out
 
 
 def _around(

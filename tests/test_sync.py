@@ -302,7 +302,7 @@ def test_a_strongly_drifting_clock_of_a_49_min_recording_lands_every_sample(tmp_
     ref = synchronize(read_raw(_long_raw(tmp_path, 1, 0.0))).clocks["4"]
     rec = read_raw(_long_raw(tmp_path, 16, ppm))
     clock = synchronize(rec).clocks["4"]
-    assert clock.drift_observable and clock.drift_blocks >= 16
+    assert clock.drift_observable and clock.drift_blocks == 16  # one per copy's drive
     assert abs(clock.drift_ppm + ppm) < 3.0, clock.drift_ppm
     dev = rec.imus["4"].device_time_ns[::120]
     t0 = int(rec.imus["4"].device_time_ns[0])
