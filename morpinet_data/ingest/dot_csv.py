@@ -424,9 +424,10 @@ def _parse_regular(
     if df.select(pl.any_horizontal(numeric).any()).item():  # a line with fewer fields
         return None
     if trail:  # a line with one more field and no trailing separator lands here
+        # Only the export's own pad (", " or ","): a tab there makes the checks count
+        # one field more, so they decide (and name the line).
         pad = pl.col("_trail")
-        padded = df.select(((pad == " ") | (pad == "")).fill_null(True).all()).item()
-        if not padded and df["_trail"].str.strip_chars().fill_null("").str.len_bytes().max():
+        if not df.select(((pad == " ") | (pad == "")).fill_null(True).all()).item():
             return None
         df = df.drop("_trail")
     return df, n_lines, truncated

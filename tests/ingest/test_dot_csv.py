@@ -312,7 +312,9 @@ def test_regular_fast_path_equals_the_line_checks_on_mutated_exports(
     """The strict parse of a regular export (no line-by-line scan) gives exactly what the
     line-by-line checks give: the same rows and report, or the same error, on 400
     byte-level mutations of an export of 600 real rows (bytes cut, doubled, replaced by
-    a comma, newline, space, letter or digit; lines cut off, dropped or joined)."""
+    a comma, newline, space, tab, letter or digit; lines cut off, dropped or joined).
+    A tab in a line's trailing pad once took the strict parse and passed, while the
+    checks counted one field more."""
     import morpinet_data.ingest.dot_csv as dot
 
     for trailing in (True, False):
@@ -321,7 +323,10 @@ def test_regular_fast_path_equals_the_line_checks_on_mutated_exports(
         raw = base.read_bytes()
         body_at = raw.index(b"\n", raw.index(b"PacketCounter")) + 1
         rng = np.random.default_rng(20261215 + trailing)
+        mid = len(raw) // 2  # a tab in the pad of a line inside (not the first or last)
+        tab_pad = raw[:mid] + raw[mid:].replace(b", \n", b",\t\n", 1)
         cases = [raw, raw + b"\n\n", raw.rstrip(b"\n"), raw[: len(raw) - 7], raw[: body_at + 40]]
+        cases.append(tab_pad)
         for _ in range(200):
             b = bytearray(raw)
             for _ in range(int(rng.integers(1, 4))):
@@ -332,8 +337,8 @@ def test_regular_fast_path_equals_the_line_checks_on_mutated_exports(
                 elif op == 1:
                     b[at:at] = b[at : at + int(rng.integers(1, 40))]
                 else:
-                    b[at : at + 1] = [b",", b"\n", b" ", b"x", b"7", b", ,"][
-                        int(rng.integers(0, 6))
+                    b[at : at + 1] = [b",", b"\n", b" ", b"x", b"7", b", ,", b"\t"][
+                        int(rng.integers(0, 7))
                     ]
             cases.append(bytes(b))
         fast_taken = 0
