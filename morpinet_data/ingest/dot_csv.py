@@ -404,14 +404,19 @@ def _parse_regular(
     if last_fields > len(headers) or (truncated and first_nl < 0):
         return None
     stop = last_nl if truncated else end
+    # polars skips the lines before ``start`` itself (quote_char=None: plain lines),
+    # but polars 1.3 counts blank or whitespace-only ones differently: such a
+    # preamble, a cut-off final line or blank lines at the end are copied.
+    if not all(line.strip() for line in raw[:start].split(b"\n")[:-1]):
+        text, skip = raw[start:stop], 0
+    else:
+        text, skip = (raw if stop >= len(raw) - 1 else raw[:stop]), raw.count(b"\n", 0, start)
     schema = _row_schema(headers, trail)
     try:
         df = pl.read_csv(
-            # polars skips the lines before ``start`` itself (quote_char=None: plain
-            # lines); only a cut-off final line or blank ones at the end need a copy.
-            io.BytesIO(raw if stop >= len(raw) - 1 else raw[:stop]),
+            io.BytesIO(text),
             has_header=False,
-            skip_rows=raw.count(b"\n", 0, start),
+            skip_rows=skip,
             new_columns=list(schema),
             schema=schema,
             truncate_ragged_lines=False,

@@ -354,3 +354,37 @@ def test_regular_fast_path_equals_the_line_checks_on_mutated_exports(
             fast_taken += dot._parse_regular(data, start, list(dot_rows.columns)) is not None
         # both paths ran: the strict parse on the regular cases, the checks on the others
         assert 5 < fast_taken < len(cases) - 5
+
+
+@pytest.mark.parametrize(
+    "preamble",
+    [
+        b"",
+        b"\n",
+        b"\n\n",
+        b"  \n",
+        b"\t\n",
+        b'Note,"a, b"\n',
+        b"# a comment,1\n",
+        b"\n \n\n",
+    ],
+    ids=["none", "blank", "two blank", "spaces", "tab", "quoted", "comment", "mixed blank"],
+)
+def test_regular_fast_path_equals_the_line_checks_under_any_preamble(
+    tmp_path, dot_rows, monkeypatch, preamble
+):
+    """The strict parse leaves the preamble's lines to polars' ``skip_rows``, which
+    polars 1.3 (the declared minimum) counts differently for blank and whitespace-only
+    lines: with such lines before ``sep=,`` it lost the first row and numbered the rest
+    one line early. The strict parse and the line checks must agree for any preamble."""
+    import morpinet_data.ingest.dot_csv as dot
+
+    base = tmp_path / "base.csv"
+    write_dot_csv(base, dot_rows, trailing_comma=True)
+    f = tmp_path / "pre_4.csv"
+    f.write_bytes(preamble + base.read_bytes())
+    fast = _outcome(f)
+    with monkeypatch.context() as m:
+        m.setattr(dot, "_parse_regular", lambda raw, start, headers: None)
+        checked = _outcome(f)
+    assert fast[0] == "ok" and _same_outcome(fast, checked), (fast[:2], checked[:2])
