@@ -375,14 +375,14 @@ def _fit(rate: Array, a: Array, b: Array | None) -> tuple[float, float, float, f
     return sse, corr, lever, float(coef[0])
 
 
-def _lead_cum(sig: _ImuSignal, tg: Array, speed_mps: Array, off_s: float, cfg: SyncConfig) -> Array:
-    """The lever-arm signal's integral for offset ``off_s``; ``tg``: the grid's epoch
-    times (s), ``speed_mps``: its speed with NaN as 0.
+def _lead_cum(sig: _ImuSignal, grid: _RtkGrid, off_s: float, cfg: SyncConfig) -> Array:
+    """The lever-arm signal's integral for offset ``off_s``.
 
-    The speed is interpolated on the grid epochs around the signal's own times only
-    (``np.interp`` is local: the same values as over the whole grid), so a block of a
-    long recording costs its own length, not the recording's.
+    The grid's speed (NaN as 0) is interpolated on the grid epochs around the signal's
+    own times only (``np.interp`` is local: the same values as over the whole grid), so
+    a block of a long recording costs its own length, not the recording's.
     """
+    tg, speed_mps = grid.t_s, grid.speed0
     q = sig.t_s + off_s
     a, b = 0, tg.size
     if q.size:
@@ -413,17 +413,17 @@ def _refine(
     offs: Array,
     cfg: SyncConfig,
     lead: bool,
-) -> tuple[Array, Array, Array]:
+) -> tuple[Array, Array]:
     """Fit each clock offset of ``offs`` (s) on the grid epochs ``use`` (a mask or
-    indices): (offsets, sse, corr and lever arrays)."""
+    indices): the sse (offsets,) and the corr and lever (offsets, 2) of each."""
     out = np.full((offs.size, 3), np.nan)
     r, tg_use = grid.rate[use], grid.t_s[use]
     for i, off in enumerate(offs):
         tq = tg_use - off
         a = _op(sig.heading_int, sig.t_s, tq)
-        b = _op(_lead_cum(sig, grid.t_s, grid.speed0, off, cfg), sig.t_s, tq) if lead else None
+        b = _op(_lead_cum(sig, grid, off, cfg), sig.t_s, tq) if lead else None
         out[i] = _fit(r, a, b)[:3]
-    return offs, out[:, 0], out[:, 1:]
+    return out[:, 0], out[:, 1:]
 
 
 def _segment_offsets(
@@ -443,8 +443,8 @@ def _segment_offsets(
     moving epoch of ``best``; and within that times their distance (plus
     ``_NEIGHBOUR_TOL_S``) of a block already fitted. The blocks are fitted from the
     middle outwards, each on the medium grid where both bounds allow, then on the fine
-    grid within two medium steps of its best: a few offsets per block, so the cost grows with the recording's length, not
-    with its square. A block whose medium minimum lies on the edge of its neighbour's
+    grid within two medium steps of its best: a few offsets per block, so the cost
+    grows with the recording's length, not with its square. A block whose medium minimum lies on the edge of its neighbour's
     window is searched again over the whole first bound. Each block is fitted on the
     IMU samples around it only (the cumulative signals restart there; ``_op``'s
     second difference cancels the constant).
@@ -468,18 +468,19 @@ def _segment_offsets(
             reach = ppm * abs(t_dev - near_t) + _NEIGHBOUR_TOL_S
             offs = whole[np.abs(whole - near_off) <= reach]
         sub = _around(sig, idx, offs, cfg)
-        o, sse, _ = _refine(sub, grid, idx, offs, cfg, lead=True)
+        sse, _ = _refine(sub, grid, idx, offs, cfg, lead=True)
         if offs.size < whole.size and (
             offs.size < 3 or np.isnan(sse).all() or int(np.nanargmin(sse)) in (0, offs.size - 1)
         ):
-            sub = _around(sig, idx, whole, cfg)
-            o, sse, _ = _refine(sub, grid, idx, whole, cfg, lead=True)
+            offs = whole
+            sub = _around(sig, idx, offs, cfg)
+            sse, _ = _refine(sub, grid, idx, offs, cfg, lead=True)
         if np.isnan(sse).all():
             continue
-        center = float(o[int(np.nanargmin(sse))])
+        center = float(offs[int(np.nanargmin(sse))])
         fine = _offsets(center, 2 * cfg.medium_step_s, cfg.fine_step_s)
-        o, sse, _ = _refine(sub, grid, idx, fine, cfg, lead=True)
-        fitted.append((_parabola_min(o, sse), t_dev, int(idx.size)))
+        sse, _ = _refine(sub, grid, idx, fine, cfg, lead=True)
+        fitted.append((_parabola_min(fine, sse), t_dev, int(idx.size)))
     return sorted(fitted, key=lambda f: f[1])
 
 
@@ -527,8 +528,8 @@ def _drifted_offset(
     about ``guess_s``."""
     warped = replace(sig, t_s=sig.t_s + slope * (sig.t_s - mid_s))
     offs = _offsets(guess_s, 3 * cfg.medium_step_s, cfg.fine_step_s)
-    o, sse, _ = _refine(warped, grid, use, offs, cfg, lead=True)
-    return guess_s if np.isnan(sse).all() else _parabola_min(o, sse)
+    sse, _ = _refine(warped, grid, use, offs, cfg, lead=True)
+    return guess_s if np.isnan(sse).all() else _parabola_min(offs, sse)
 
 
 def _weighted_line(
@@ -703,25 +704,17 @@ def _clock_for(
     far = physical & (np.abs(coarse_off - coarse_off[ic]) > 1.0)
     second = float(ncc[far].max()) if far.any() else 0.0
     margin = float((ncc[ic] - max(second, 0.0)) / ncc[ic]) if ncc[ic] > 0 else 0.0
-    offs_m, sse_m, cl_m = _refine(
-        sig,
-        grid,
-        good,
-        _offsets(float(coarse_off[ic]), cfg.medium_half_s, cfg.medium_step_s),
-        cfg,
-        lead=True,
-    )
+    offs_m = _offsets(float(coarse_off[ic]), cfg.medium_half_s, cfg.medium_step_s)
+    sse_m, cl_m = _refine(sig, grid, good, offs_m, cfg, lead=True)
     center = float(offs_m[int(np.nanargmin(sse_m))])
-    offs_f, sse_f, cl_f = _refine(
-        sig, grid, good, _offsets(center, 3 * cfg.medium_step_s, cfg.fine_step_s), cfg, lead=True
-    )
+    offs_f = _offsets(center, 3 * cfg.medium_step_s, cfg.fine_step_s)
+    sse_f, cl_f = _refine(sig, grid, good, offs_f, cfg, lead=True)
     best = _parabola_min(offs_f, sse_f)
     j = int(np.nanargmin(np.abs(offs_f - best)))
     corr, lever = float(cl_f[j, 0]), float(cl_f[j, 1])
     # The plain yaw-rate fit, for the report (how much the lead term moves the lag).
-    offs_n, sse_n, _ = _refine(
-        sig, grid, good, _offsets(center, cfg.medium_half_s / 2, cfg.medium_step_s), cfg, lead=False
-    )
+    offs_n = _offsets(center, cfg.medium_half_s / 2, cfg.medium_step_s)
+    sse_n, _ = _refine(sig, grid, good, offs_n, cfg, lead=False)
     plain = _parabola_min(offs_n, sse_n)
     resid = float(np.sqrt(np.nanmin(sse_f) / good.sum()))
     # Motion onsets as a cross-check.
