@@ -393,9 +393,11 @@ def _parse_regular(
     if raw.find(b"\n\n", start, end) >= 0:  # a blank line inside: the checks name it
         return None
     first_nl, last_nl = raw.find(b"\n", start, end), raw.rfind(b"\n", start, end)
-    first, last = raw[start : first_nl if first_nl >= 0 else end], raw[last_nl + 1 : end]
-    if last_nl < start:
-        last = raw[start:end]
+    # (rfind gives -1 or a newline at or after ``start``)
+    first, last = (
+        raw[start : first_nl if first_nl >= 0 else end],
+        raw[max(last_nl + 1, start) : end],
+    )
     trail = _ends_with_comma(first)
     if _ends_with_comma(last) != trail:
         return None
