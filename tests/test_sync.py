@@ -253,42 +253,35 @@ def test_per_sensor_alignment_agrees_with_the_shared_clock(tmp_path, exports, tr
     assert abs(err4) <= TOLERANCE_SAMPLES and err5 - err4 == 4
 
 
+def _long_raw(tmp: Path, copies: int, ppm: float) -> tuple[Path, float]:
+    """The sample's g_4 export and RTK log repeated ``copies`` times (bench/growth.py),
+    SampleTimeFine running ``ppm`` fast about its first sample, as a raw MCAP: (its
+    path, the recording's minutes)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+    import growth
+
+    sample = Path(__file__).resolve().parents[1] / "data" / "sample"
+    work = tmp / f"x{copies}_{ppm:+.0f}"
+    dot, log, minutes = growth.long_recording(
+        sample / "raw_imu_g_4.csv.gz", sample / "rtk_g.nmea.gz", copies, work, drift_ppm=ppm
+    )
+    raw = work / "raw.mcap"
+    write_raw_mcap(raw, f"x{copies}", [read_dot_csv(dot, "4")], read_rtk_log(log))
+    return raw, minutes
+
+
 @pytest.mark.parametrize("ppm", [40.0, -25.0])
 def test_clock_drift_of_a_long_recording_is_recovered(tmp_path, ppm):
     """12 min: the sample's g_4 export and RTK log repeated 4x (bench/growth.py), its
     SampleTimeFine running ``ppm`` fast; the clock model must give it back (-ppm: UTC
     runs slow against such a clock). The former two-halves fit gave -62 for +40."""
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
-    import growth
-
-    sample = Path(__file__).resolve().parents[1] / "data" / "sample"
-    dot, log, minutes = growth.long_recording(
-        sample / "raw_imu_g_4.csv.gz", sample / "rtk_g.nmea.gz", 4, tmp_path, drift_ppm=ppm
-    )
-    raw = tmp_path / "raw.mcap"
-    write_raw_mcap(raw, "x4", [read_dot_csv(dot, "4")], read_rtk_log(log))
+    raw, minutes = _long_raw(tmp_path, 4, ppm)
     clock = synchronize(read_raw(raw), SyncConfig()).clocks["4"]
     assert minutes > 12 and clock.drift_observable
     assert abs(clock.drift_ppm + ppm) < 3.0, clock.drift_ppm
     # one block per copy's motion, all on the fitted line
     assert clock.drift_blocks == 4 and clock.drift_residual_ms is not None
     assert clock.drift_residual_ms < 1.0
-
-
-def _long_raw(tmp: Path, copies: int, ppm: float) -> Path:
-    """The sample's g_4 export and RTK log repeated ``copies`` times (bench/growth.py),
-    SampleTimeFine running ``ppm`` fast about its first sample, as a raw MCAP."""
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
-    import growth
-
-    sample = Path(__file__).resolve().parents[1] / "data" / "sample"
-    work = tmp / f"x{copies}_{ppm:+.0f}"
-    dot, log, _ = growth.long_recording(
-        sample / "raw_imu_g_4.csv.gz", sample / "rtk_g.nmea.gz", copies, work, drift_ppm=ppm
-    )
-    raw = work / "raw.mcap"
-    write_raw_mcap(raw, f"x{copies}", [read_dot_csv(dot, "4")], read_rtk_log(log))
-    return raw
 
 
 @pytest.mark.parametrize("ppm", [-190.0, 100.0])
@@ -299,8 +292,8 @@ def test_a_strongly_drifting_clock_of_a_49_min_recording_lands_every_sample(tmp_
     a sample at device time t was recorded at unstretched t0 + (t - t0) / (1 + ppm).
     The former search (each block within ``drift_max_ppm`` of that compromise, and the
     compromise taken as the middle's offset) was 171 ms off for -190 and 31 ms for +100."""
-    ref = synchronize(read_raw(_long_raw(tmp_path, 1, 0.0))).clocks["4"]
-    rec = read_raw(_long_raw(tmp_path, 16, ppm))
+    ref = synchronize(read_raw(_long_raw(tmp_path, 1, 0.0)[0])).clocks["4"]
+    rec = read_raw(_long_raw(tmp_path, 16, ppm)[0])
     clock = synchronize(rec).clocks["4"]
     assert clock.drift_observable and clock.drift_blocks == 16  # one per copy's drive
     assert abs(clock.drift_ppm + ppm) < 3.0, clock.drift_ppm

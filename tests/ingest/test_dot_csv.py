@@ -306,6 +306,18 @@ def _same_outcome(a, b) -> bool:
     return a[1].equals(b[1]) and a[2] == b[2] and a[3] == b[3]
 
 
+def _both_paths(path: Path, monkeypatch):
+    """:func:`_outcome` of ``path`` as read (the strict parse where it applies) and
+    with the strict parse switched off (the line checks alone)."""
+    import morpinet_data.ingest.dot_csv as dot
+
+    fast = _outcome(path)
+    with monkeypatch.context() as m:
+        m.setattr(dot, "_parse_regular", lambda raw, start, headers: None)
+        checked = _outcome(path)
+    return fast, checked
+
+
 def test_regular_fast_path_equals_the_line_checks_on_mutated_exports(
     tmp_path, dot_rows, monkeypatch
 ):
@@ -345,10 +357,7 @@ def test_regular_fast_path_equals_the_line_checks_on_mutated_exports(
         for k, data in enumerate(cases):
             f = tmp_path / f"m_{trailing}_{k}.csv"
             f.write_bytes(data)
-            fast = _outcome(f)
-            with monkeypatch.context() as m:
-                m.setattr(dot, "_parse_regular", lambda raw, start, headers: None)
-                checked = _outcome(f)
+            fast, checked = _both_paths(f, monkeypatch)
             assert _same_outcome(fast, checked), (k, fast[:2], checked[:2])
             start = data.index(b"\n", data.index(b"PacketCounter")) + 1
             fast_taken += dot._parse_regular(data, start, list(dot_rows.columns)) is not None
@@ -377,14 +386,9 @@ def test_regular_fast_path_equals_the_line_checks_under_any_preamble(
     polars 1.3 (the declared minimum) counts differently for blank and whitespace-only
     lines: with such lines before ``sep=,`` it lost the first row and numbered the rest
     one line early. The strict parse and the line checks must agree for any preamble."""
-    import morpinet_data.ingest.dot_csv as dot
-
     base = tmp_path / "base.csv"
     write_dot_csv(base, dot_rows, trailing_comma=True)
     f = tmp_path / "pre_4.csv"
     f.write_bytes(preamble + base.read_bytes())
-    fast = _outcome(f)
-    with monkeypatch.context() as m:
-        m.setattr(dot, "_parse_regular", lambda raw, start, headers: None)
-        checked = _outcome(f)
+    fast, checked = _both_paths(f, monkeypatch)
     assert fast[0] == "ok" and _same_outcome(fast, checked), (fast[:2], checked[:2])
