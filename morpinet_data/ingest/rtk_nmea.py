@@ -42,6 +42,7 @@ GGA_QUALITY: dict[int, FixQuality] = {
     8: FixQuality.NONE,  # simulation
     9: FixQuality.DGPS,  # SBAS/WAAS
 }
+_KINDS_USED = ("GGA", "RMC", "ZDA", "GST")  # position, dates, position sigmas
 _HEX = np.array([f"{i:02X}" for i in range(256)])
 _SENTENCE_RE = (
     r"\$(?P<body>(?P<talker>[A-Z]{2})(?P<kind>[A-Z]{3}),[^*$]*)\*(?P<cs>[0-9A-Fa-f]{2})\s*$"
@@ -104,30 +105,42 @@ def read_nmea(path: Path, raw: bytes, date: str | None = None) -> RtkFixes:
     report = RtkIngestReport(lines_read=int((lines.str.len_chars() > 0).sum()))
     df = pl.DataFrame({"line": np.arange(1, len(lines) + 1), "text": lines})
     parts = df.with_columns(pl.col("text").str.extract_groups(_SENTENCE_RE).alias("m")).unnest("m")
-    sentences = parts.filter(pl.col("body").is_not_null())
+    found = parts["body"].is_not_null()
+    sentences = parts.filter(found)
     report.skipped_lines = report.lines_read - sentences.height
-    # A line that looks like a sentence but lacks "*hh" counts as a bad checksum.
-    nochk = df.filter(
-        pl.col("text").str.contains(r"\$[A-Z]{5},")
-        & ~pl.col("text").str.contains(r"\*[0-9A-Fa-f]{2}\s*$")
-    ).height
+    # A line that looks like a sentence but lacks "*hh" counts as a bad checksum (a
+    # line that matched has its "*hh", so only the others are looked at).
+    nochk = (
+        df.filter(~found)
+        .filter(
+            pl.col("text").str.contains(r"\$[A-Z]{5},")
+            & ~pl.col("text").str.contains(r"\*[0-9A-Fa-f]{2}\s*$")
+        )
+        .height
+    )
     computed = nmea_checksums(sentences["body"])
     stated = sentences["cs"].str.to_integer(base=16).to_numpy().astype(np.int64)
     ok = computed.astype(np.int64) == stated
     report.bad_checksum = int((~ok).sum()) + nochk
     report.skipped_lines -= nochk
-    sentences = sentences.filter(pl.Series(ok))
-    fields = sentences.with_columns(pl.col("body").str.split(",").alias("f"))
+    sentences = sentences.filter(pl.Series(ok)).select("line", "text", "kind", "body")
+    # The fields of the sentences read, kind by kind: only the kinds used, and only
+    # those the log has, are split (each query costs ~0.5 ms, even on no rows).
+    fields = {
+        str(kind): frame.with_columns(pl.col("body").str.split(",").alias("f"))
+        for (kind,), frame in sentences.partition_by("kind", as_dict=True).items()
+        if kind in _KINDS_USED
+    }
 
-    gga = fields.filter(pl.col("kind") == "GGA")
-    if gga.height == 0:
+    gga = fields.get("GGA")
+    if gga is None:
         raise InputFormatError(path, None, "no valid GGA sentence (position) in the log")
     f = pl.col("f")
+    time_field = f.list.get(1)
     gga = gga.filter(f.list.len() >= 10).select(
         "line",
         "text",
-        _tod_s(f.list.get(1)).alias("tod_s"),
-        f.list.get(1).alias("_time"),
+        _tod_s(time_field).alias("tod_s"),
         f.list.get(2).alias("_lat"),
         f.list.get(3).alias("_ns"),
         f.list.get(4).alias("_lon"),
@@ -139,34 +152,41 @@ def read_nmea(path: Path, raw: bytes, date: str | None = None) -> RtkFixes:
         f.list.get(8).cast(pl.Float64, strict=False).alias("hdop"),
         f.list.get(9).cast(pl.Float64, strict=False).alias("alt_msl_m"),
         f.list.get(11, null_on_oob=True).cast(pl.Float64, strict=False).alias("sep_m"),
+        _tod_valid(time_field).alias("_time_ok"),
     )
     if gga.height == 0:
         raise InputFormatError(path, None, "GGA sentences have too few fields (expected >= 14)")
+    # What the checks below need, in one query with the fields' values.
+    gga = gga.with_columns(
+        (pl.col("tod_s").is_null() | pl.col("quality_code").is_null() | ~pl.col("_time_ok")).alias(
+            "_bad_time"
+        ),
+        (
+            pl.col("latitude_deg").is_null()
+            | pl.col("longitude_deg").is_null()
+            | pl.col("alt_msl_m").is_null()
+        ).alias("_nofix"),
+        *(ok.fill_null(False).alias(f"_ok{k}") for k, (_, ok, _) in enumerate(_RANGE_CHECKS)),
+    )
     # Epochs without a position (quality 0, empty fields) are "none" fixes: keep
     # the epoch so outages are visible, but only if time and quality parse.
-    bad_time = gga.filter(
-        pl.col("tod_s").is_null() | pl.col("quality_code").is_null() | ~_tod_valid(pl.col("_time"))
-    )
-    if bad_time.height:
-        row = bad_time.row(0, named=True)
+    bad_time = np.flatnonzero(gga["_bad_time"].to_numpy())
+    if bad_time.size:
         raise InputFormatError(
             path,
-            int(row["line"]),
+            int(gga["line"][int(bad_time[0])]),
             "GGA with unreadable time or fix quality (expected hhmmss.ss and 0-9)",
         )
-    nofix = (
-        pl.col("latitude_deg").is_null()
-        | pl.col("longitude_deg").is_null()
-        | pl.col("alt_msl_m").is_null()
-    )
-    report.no_fix_epochs = int(gga.select(nofix.sum()).item())
-    gga = gga.filter(~nofix)
+    nofix = gga["_nofix"]
+    report.no_fix_epochs = int(nofix.sum())
+    if report.no_fix_epochs:
+        gga = gga.filter(~nofix)
     if gga.height == 0:
         raise InputFormatError(path, None, "no GGA sentence with a position in the log")
     _check_ranges(path, gga)
 
     dated = _date_sentences(fields, path)
-    if dated.height == 0:
+    if dated is None:
         if date is None:
             raise InputFormatError(
                 path,
@@ -212,7 +232,9 @@ def read_nmea(path: Path, raw: bytes, date: str | None = None) -> RtkFixes:
         },
         schema=FIXES_SCHEMA,
     )
-    data = data.with_columns(_gst_sigmas(fields, tod_us)).sort("utc_ns", maintain_order=True)
+    data = data.with_columns(_gst_sigmas(fields.get("GST"), tod_us)).sort(
+        "utc_ns", maintain_order=True
+    )
     data = drop_repeated_epochs(path, data, report, "GGA fix")
     report.epochs = data.height
     return RtkFixes(
@@ -225,16 +247,15 @@ def read_nmea(path: Path, raw: bytes, date: str | None = None) -> RtkFixes:
     )
 
 
-def _gst_sigmas(fields: pl.DataFrame, gga_tod_us: npt.NDArray[np.int64]) -> list[pl.Series]:
+def _gst_sigmas(gst: pl.DataFrame | None, gga_tod_us: npt.NDArray[np.int64]) -> list[pl.Series]:
     """1-sigma north, east, up (m) of each GGA epoch from the GST sentence of the same time.
 
     GST fields 6, 7, 8: standard deviation of latitude, longitude and altitude error (m).
     NaN where the log has no GST for that epoch (or its fields are empty).
     """
     names = ("sigma_north_m", "sigma_east_m", "sigma_up_m")
-    gst = fields.filter(pl.col("kind") == "GST")
     n = gga_tod_us.size
-    if gst.height == 0:
+    if gst is None:
         return [pl.Series(k, np.full(n, np.nan)) for k in names]
     f = pl.col("f")
     tab = (
@@ -279,12 +300,13 @@ def _tod_valid(col: pl.Expr) -> pl.Expr:
 HEIGHT_RANGE_M = (-1000.0, 10000.0)  # ellipsoidal / MSL height of a ground robot, m
 
 
-def _check_ranges(path: Path, gga: pl.DataFrame) -> None:
-    """Latitude/longitude fields (degrees, minutes < 60, hemisphere) and the height."""
+def _range_checks() -> list[tuple[str, pl.Expr, str]]:
+    """(what, true when good, expected) of a GGA fix: latitude/longitude fields
+    (degrees, minutes < 60, hemisphere) and the height."""
     lat_min = pl.col("_lat").str.strip_chars().str.slice(2).cast(pl.Float64, strict=False)
     lon_min = pl.col("_lon").str.strip_chars().str.slice(3).cast(pl.Float64, strict=False)
     alt = pl.col("alt_msl_m")
-    checks = [
+    return [
         ("latitude", pl.col("latitude_deg").abs() <= 90.0, "within -90..90 degrees"),
         ("latitude minutes", (lat_min >= 0) & (lat_min < 60), "ddmm.mmmm with minutes < 60"),
         ("latitude hemisphere", pl.col("_ns").str.strip_chars().is_in(["N", "S"]), "N or S"),
@@ -297,14 +319,20 @@ def _check_ranges(path: Path, gga: pl.DataFrame) -> None:
             f"within {HEIGHT_RANGE_M[0]:.0f}..{HEIGHT_RANGE_M[1]:.0f} m",
         ),
     ]
-    # Every check in one polars query, then the rows of the failing ones.
-    oks = gga.select(
-        [ok.fill_null(False).alias(str(k)) for k, (_, ok, _) in enumerate(checks)]
-    ).to_numpy()
+
+
+_RANGE_CHECKS = _range_checks()
+
+
+def _check_ranges(path: Path, gga: pl.DataFrame) -> None:
+    """The first GGA fix (by line) failing one of :data:`_RANGE_CHECKS`, as an error.
+
+    ``gga`` carries each check's result (null as a failure) in column ``_ok<k>``."""
+    oks = np.column_stack([gga[f"_ok{k}"].to_numpy() for k in range(len(_RANGE_CHECKS))])
     if oks.all():
         return
     first: tuple[int, str] | None = None
-    for k, (what, _, expected) in enumerate(checks):
+    for k, (what, _, expected) in enumerate(_RANGE_CHECKS):
         bad = np.flatnonzero(~oks[:, k])
         if bad.size and (first is None or int(gga["line"][int(bad[0])]) < first[0]):
             i = int(bad[0])
@@ -345,29 +373,25 @@ def drop_repeated_epochs(path: Path, data: pl.DataFrame, report: Any, what: str)
     return data
 
 
-def _date_sentences(fields: pl.DataFrame, path: Path) -> pl.DataFrame:
-    """(line, tod_s, midnight_s) of every RMC and ZDA sentence with a date.
-
-    Raises:
-        InputFormatError: a date field that is given but is no real date.
-    """
+def _rmc_dates(rmc: pl.DataFrame) -> pl.DataFrame:
+    """(line, kind, tod_s, raw, date) of the RMC sentences with a date field."""
     f = pl.col("f")
-    rmc = fields.filter((pl.col("kind") == "RMC") & (f.list.len() >= 10)).select(
+    day = f.list.get(9)
+    return rmc.filter(f.list.len() >= 10).select(
         "line",
         pl.col("kind"),
         _tod_s(f.list.get(1)).alias("tod_s"),
-        f.list.get(9).str.strip_chars().alias("raw"),
-        pl.concat_str(
-            [
-                f.list.get(9).str.slice(4, 2),
-                f.list.get(9).str.slice(2, 2),
-                f.list.get(9).str.slice(0, 2),
-            ]
-        )
+        day.str.strip_chars().alias("raw"),
+        pl.concat_str([day.str.slice(4, 2), day.str.slice(2, 2), day.str.slice(0, 2)])
         .str.strptime(pl.Date, "%y%m%d", strict=False)
         .alias("date"),
     )
-    zda = fields.filter((pl.col("kind") == "ZDA") & (f.list.len() >= 5)).select(
+
+
+def _zda_dates(zda: pl.DataFrame) -> pl.DataFrame:
+    """(line, kind, tod_s, raw, date) of the ZDA sentences with day, month and year."""
+    f = pl.col("f")
+    return zda.filter(f.list.len() >= 5).select(
         "line",
         pl.col("kind"),
         _tod_s(f.list.get(1)).alias("tod_s"),
@@ -381,20 +405,37 @@ def _date_sentences(fields: pl.DataFrame, path: Path) -> pl.DataFrame:
         .str.strptime(pl.Date, "%Y-%m-%d", strict=False)
         .alias("date"),
     )
-    both = pl.concat([rmc, zda]).sort("line")
-    bad = both.filter(pl.col("date").is_null() & (pl.col("raw").str.len_chars() > 0))
-    if bad.height:
-        row = bad.row(0, named=True)
+
+
+def _date_sentences(fields: dict[str, pl.DataFrame], path: Path) -> pl.DataFrame | None:
+    """(line, tod_s, midnight_s) of every RMC and ZDA sentence with a date, in line
+    order; None when there is none. ``fields``: the log's sentences by kind, split.
+
+    Raises:
+        InputFormatError: a date field that is given but is no real date.
+    """
+    found = [
+        dates(fields[kind])
+        for kind, dates in (("RMC", _rmc_dates), ("ZDA", _zda_dates))
+        if kind in fields
+    ]
+    if not found:
+        return None
+    # Each kind's frame is in line order already.
+    both = found[0] if len(found) == 1 else pl.concat(found).sort("line")
+    bad = np.flatnonzero((both["date"].is_null() & (both["raw"].str.len_chars() > 0)).to_numpy())
+    if bad.size:
+        row = both.row(int(bad[0]), named=True)
         form = "ddmmyy" if row["kind"] == "RMC" else "dd,mm,yyyy"
         raise InputFormatError(
             path,
             int(row["line"]),
             f"{row['kind']} date {row['raw']!r}, expected a real date {form}",
         )
-    both = both.drop("raw", "kind").drop_nulls()
-    return both.with_columns(
-        (pl.col("date").cast(pl.Datetime("ms")).dt.epoch("s")).alias("midnight_s")
-    ).select("line", "tod_s", "midnight_s")
+    dated = both.select(
+        "line", "tod_s", pl.col("date").cast(pl.Datetime("ms")).dt.epoch("s").alias("midnight_s")
+    ).drop_nulls()
+    return dated if dated.height else None
 
 
 def _days_for(gga: pl.DataFrame, dated: pl.DataFrame) -> npt.NDArray[np.int64]:
