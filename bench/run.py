@@ -35,6 +35,10 @@ the 2-core reference machine; the machine's facts are recorded beside them.
   per window (D-Net + dead reckoning + output), p50/p99/max on published g;
   ``navigate_peak_memory_mb``: peak RSS and peak Python heap (tracemalloc) on g (43 s)
   and r (680 s), each in a fresh process: memory must not grow with length.
+* ``host_steal_pct``: per bench, the share of this machine's CPU time that the
+  hypervisor gave to other guests while it ran (steal, from ``/proc/stat``; null
+  where there is none). A bench with a high share ran on a contended host: its wall
+  times are longer than the code's, so compare runs with low shares.
 """
 
 from __future__ import annotations
@@ -60,6 +64,27 @@ from morpinet_data.contracts import (  # noqa: E402
 )
 from morpinet_data.errors import MorpinetError  # noqa: E402
 from morpinet_data.ingest import list_trajectories, load_published, read_dot_csv, read_rtk_log  # noqa: E402
+
+
+def cpu_ticks() -> tuple[int, int] | None:
+    """(steal, total) clock ticks of all CPUs so far, from ``/proc/stat``; None where
+    the file or its steal column is missing (not Linux, or a kernel before 2.6.11)."""
+    try:
+        fields = Path("/proc/stat").read_text().split("\n", 1)[0].split()
+    except OSError:
+        return None
+    if len(fields) < 9 or fields[0] != "cpu":
+        return None
+    ticks = [int(x) for x in fields[1:9]]  # user nice system idle iowait irq softirq steal
+    return ticks[7], sum(ticks)
+
+
+def steal_pct(before: tuple[int, int] | None, after: tuple[int, int] | None) -> float | None:
+    """Percent of the CPU time between two :func:`cpu_ticks` that was stolen (run by
+    the hypervisor for other guests); None without both readings or time between."""
+    if before is None or after is None or after[1] <= before[1]:
+        return None
+    return round(100.0 * (after[0] - before[0]) / (after[1] - before[1]), 1)
 
 
 def _best(fn, repeat: int = 3) -> float:
@@ -509,20 +534,33 @@ def main() -> None:
 
             csv = tmp / "raw_imu_g_4.csv"
             csv.write_bytes(gzip.decompress((sample / "raw_imu_g_4.csv.gz").read_bytes()))
-        results.update(bench_ingest(csv, sample / "rtk_g.nmea.gz", tmp))
-        results.update(bench_sync(sample, tmp))
-        results.update(bench_greis(sample, tmp))
+        steal: dict[str, float | None] = {}
+        results["host_steal_pct"] = steal
+
+        def section(name: str, fn, *a, **kw):  # fn's result, its steal share recorded
+            before = cpu_ticks()
+            out = fn(*a, **kw)
+            steal[name] = steal_pct(before, cpu_ticks())
+            return out
+
+        results.update(section("ingest", bench_ingest, csv, sample / "rtk_g.nmea.gz", tmp))
+        results.update(section("sync", bench_sync, sample, tmp))
+        results.update(section("greis", bench_greis, sample, tmp))
         if args.only in ("", "data") and data and data.exists():
-            results["dataset_side_by_side"] = bench_dataset_side_by_side(
-                tmp, data.resolve(), repeat=args.rounds
+            results["dataset_side_by_side"] = section(
+                "dataset_side_by_side",
+                bench_dataset_side_by_side,
+                tmp,
+                data.resolve(),
+                repeat=args.rounds,
             )
         if args.only in ("", "data"):
-            results["growth"] = bench_growth(csv, sample / "rtk_g.nmea.gz", tmp)
+            results["growth"] = section("growth", bench_growth, csv, sample / "rtk_g.nmea.gz", tmp)
         if args.only == "" and data and data.exists():
-            results.update(bench_import(data, tmp))
-            results.update(bench_dataset(tmp, data.resolve()))
-            results.update(bench_navigate(data, tmp))
-            results.update(bench_ray(data.resolve(), tmp))
+            results.update(section("import", bench_import, data, tmp))
+            results.update(section("dataset_train_evaluate", bench_dataset, tmp, data.resolve()))
+            results.update(section("navigate", bench_navigate, data, tmp))
+            results.update(section("ray", bench_ray, data.resolve(), tmp))
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(results, indent=2) + "\n")
     print(json.dumps(results, indent=2))

@@ -1,4 +1,5 @@
-"""bench/ helpers: the Parquet lower bound writes the project's windows; growth inputs continue counters.
+"""bench/ helpers: the Parquet lower bound writes the project's windows; growth inputs
+continue counters; the host's steal share is read from /proc/stat.
 
 Real data: the public dataset's published arrays (g, f, h, morpi_train/j) and the
 raw export raw_imu_g_4.csv with the sample's RTK log; the Ray bench's fleet is generated
@@ -22,6 +23,7 @@ from morpinet_data.windows import build_dataset
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 import lower_bound
+import run as bench_run
 
 
 def test_lower_bound_writes_the_projects_windows(tmp_path, data_root):
@@ -64,3 +66,16 @@ def test_ray_bench_runs_the_windows_stage_on_a_small_fleet(tmp_path, data_root):
     for n in (1, 2):
         assert doc["local"][f"jobs_{n}"]["recordings_per_s"] > 0
         assert doc["ray"][f"workers_{n}"]["recordings_per_s"] > 0
+
+
+def test_the_steal_share_of_a_stretch_of_work_is_a_percentage():
+    before = bench_run.cpu_ticks()
+    if before is None:
+        pytest.skip("no /proc/stat with a steal column on this system")
+    sum(i * i for i in range(2_000_000))  # ~0.1 s of CPU, so that ticks pass
+    after = bench_run.cpu_ticks()
+    assert after is not None and after[1] > before[1] and after[0] >= before[0]
+    share = bench_run.steal_pct(before, after)
+    assert share is not None and 0.0 <= share <= 100.0
+    assert bench_run.steal_pct(None, after) is None
+    assert bench_run.steal_pct(after, after) is None  # no time between the readings
