@@ -105,6 +105,34 @@ def test_zda_dates_gga(tmp_path, track):
     assert np.array_equal(fixes.data["utc_ns"].to_numpy(), track.utc_ns)
 
 
+def _zda_for(rmc: str, day: str | None = None) -> str:
+    """The ZDA sentence of an RMC sentence's time and date (its day replaced by ``day``)."""
+    f = rmc[1 : rmc.index("*")].split(",")
+    d = f[9]
+    body = f"GPZDA,{f[1]},{day or d[0:2]},{d[2:4]},20{d[4:6]},00,00"
+    return f"${body}*{int(nmea_checksums([body.encode()])[0]):02X}"
+
+
+def test_rmc_and_zda_date_one_log_together(tmp_path, track):
+    # Every third RMC sentence replaced by the ZDA of its epoch: both kinds date the GGAs
+    # (the nearest in the log), and a bad ZDA date among them is named at its line.
+    written = _nmea(tmp_path / "rz.nmea", track).read_bytes().decode().split("\r\n")
+    rmc = [i for i, ln in enumerate(written) if ln[3:6] == "RMC"]
+    lines = list(written)
+    for i in rmc[::3]:
+        lines[i] = _zda_for(written[i])
+    p = tmp_path / "mixed.nmea"
+    p.write_text("\r\n".join(lines))
+    fixes = read_rtk_log(p)
+    assert "ZDA" in fixes.time_source
+    assert np.array_equal(fixes.data["utc_ns"].to_numpy(), track.utc_ns)
+    lines[rmc[30]] = _zda_for(written[rmc[30]], day="32")
+    p.write_text("\r\n".join(lines))
+    with pytest.raises(InputFormatError, match="ZDA date") as err:
+        read_rtk_log(p)
+    assert err.value.line == rmc[30] + 1
+
+
 def test_no_fix_epochs_are_counted(tmp_path, track):
     q = track.gga_quality.copy()
     q[5] = 0
