@@ -462,19 +462,23 @@ def _segment_offsets(
     for idx, t_dev in todo:
         half = max(0.02, ppm * max(t_dev - first_s, last_s - t_dev))
         whole = _offsets(best, half, cfg.medium_step_s)
-        offs = whole
+        windows = [whole]
         if fitted:
             near_off, near_t, _ = min(fitted, key=lambda f: abs(f[1] - t_dev))
             reach = ppm * abs(t_dev - near_t) + _NEIGHBOUR_TOL_S
-            offs = whole[np.abs(whole - near_off) <= reach]
-        sub = _around(sig, idx, offs, cfg)
-        sse, _ = _refine(sub, grid, idx, offs, cfg, lead=True)
-        if offs.size < whole.size and (
-            offs.size < 3 or np.isnan(sse).all() or int(np.nanargmin(sse)) in (0, offs.size - 1)
-        ):
-            offs = whole
+            windows.insert(0, whole[np.abs(whole - near_off) <= reach])
+        # The neighbour's window first; the whole bound when that one is all of it, or
+        # when its minimum is on its edge (or it has none).
+        for offs in windows:
             sub = _around(sig, idx, offs, cfg)
             sse, _ = _refine(sub, grid, idx, offs, cfg, lead=True)
+            interior = (
+                offs.size >= 3
+                and not np.isnan(sse).all()
+                and int(np.nanargmin(sse)) not in (0, offs.size - 1)
+            )
+            if interior or offs.size == whole.size:
+                break
         if np.isnan(sse).all():
             continue
         center = float(offs[int(np.nanargmin(sse))])
