@@ -166,7 +166,7 @@ def read_nmea(path: Path, raw: bytes, date: str | None = None) -> RtkFixes:
             | pl.col("longitude_deg").is_null()
             | pl.col("alt_msl_m").is_null()
         ).alias("_nofix"),
-        *(ok.fill_null(False).alias(f"_ok{k}") for k, (_, ok, _) in enumerate(_RANGE_CHECKS)),
+        *_range_flags(),
     )
     # Epochs without a position (quality 0, empty fields) are "none" fixes: keep
     # the epoch so outages are visible, but only if time and quality parse.
@@ -321,13 +321,19 @@ def _range_checks() -> list[tuple[str, pl.Expr, str]]:
     ]
 
 
+# Built once: the same expressions for every log.
 _RANGE_CHECKS = _range_checks()
 
 
-def _check_ranges(path: Path, gga: pl.DataFrame) -> None:
-    """The first GGA fix (by line) failing one of :data:`_RANGE_CHECKS`, as an error.
+def _range_flags() -> list[pl.Expr]:
+    """:data:`_RANGE_CHECKS`' results as columns ``_ok<k>`` (null as a failure), for
+    :func:`_check_ranges`: computed in the query that parses the GGA fields."""
+    return [ok.fill_null(False).alias(f"_ok{k}") for k, (_, ok, _) in enumerate(_RANGE_CHECKS)]
 
-    ``gga`` carries each check's result (null as a failure) in column ``_ok<k>``."""
+
+def _check_ranges(path: Path, gga: pl.DataFrame) -> None:
+    """The first GGA fix (by line) failing one of :data:`_RANGE_CHECKS`, as an error;
+    ``gga`` carries their :func:`_range_flags`."""
     oks = np.column_stack([gga[f"_ok{k}"].to_numpy() for k in range(len(_RANGE_CHECKS))])
     if oks.all():
         return
