@@ -17,6 +17,7 @@ from hypothesis import strategies as st
 
 from morpinet_data.errors import InputFormatError, MorpinetError
 from morpinet_data.ingest.dot_csv import (
+    _has_blank_line,
     column_name,
     imu_id_from_path,
     read_dot_csv,
@@ -170,6 +171,30 @@ def test_blank_line_inside_data_is_an_error(tmp_path, dot_rows):
     lines.insert(30, "")
     p.write_text("\n".join(lines))
     with pytest.raises(InputFormatError, match=r"r_4.csv:31: expected 11 fields"):
+        read_dot_csv(p)
+
+
+def test_blank_line_search_matches_bytes_find_at_every_block_edge(raw_csv):
+    """``_has_blank_line`` compares in blocks: a blank line on either side of each edge,
+    or across one, is found, exactly as ``b"\\n\\n" in`` the span finds it."""
+    raw = raw_csv["4"].read_bytes()[:3000]  # the real export's preamble and first rows
+    block = 64
+    for start, end in [(0, len(raw)), (7, len(raw) - 5), (100, 101), (100, 100)]:
+        assert _has_blank_line(raw, start, end, block) is (b"\n\n" in raw[start:end])
+    for i in range(1, len(raw) - 1):  # a newline inserted before byte i
+        variant = raw[:i] + b"\n" + raw[i:]
+        for start, end in [(0, len(variant)), (i, len(variant)), (0, i + 1), (i - 1, i + 1)]:
+            got = _has_blank_line(variant, start, end, block)
+            assert got is (b"\n\n" in variant[start:end]), (i, start, end)
+
+
+def test_blank_line_past_the_first_block_of_a_whole_export_is_an_error(tmp_path, raw_csv):
+    raw = raw_csv["4"].read_bytes()
+    at = raw.index(b"\n", 1 << 18) + 1  # the first line that starts after 256 KiB
+    p = tmp_path / "r_4.csv"
+    p.write_bytes(raw[:at] + b"\n" + raw[at:])
+    line = raw[:at].count(b"\n") + 1
+    with pytest.raises(InputFormatError, match=rf"r_4.csv:{line}: expected 11 fields"):
         read_dot_csv(p)
 
 
