@@ -288,13 +288,15 @@ def _checked(
     return ok
 
 
-def _frame(d: npt.NDArray[np.uint8], report: GreisIngestReport) -> _Framing:
+def _frame(d: npt.NDArray[np.uint8], report: GreisIngestReport | None) -> _Framing:
     """Walk the message chain from the start, re-synchronising after damage.
 
     A message that passes its check is kept only when it is confirmed by its
     neighbours: the next message (or the end of the log) starts right after it, or
     it starts right after another one. A random header with a lucky checksum
-    inside garbage (1 in 256) is thereby not taken for a message.
+    inside garbage (1 in 256) is thereby not taken for a message. The bytes between
+    the messages are accounted in ``report``; ``None`` skips that (the format sniff,
+    where it was two thirds of the time on a 16 KiB NMEA head).
     """
     n = d.size
     headers = _headers(d)
@@ -328,7 +330,8 @@ def _frame(d: npt.NDArray[np.uint8], report: GreisIngestReport) -> _Framing:
     else:
         chain = _walk(nxt, vpos.size)
     start, blen = vpos[chain], vlen[chain]
-    _account_gaps(d, start, start + _HEADER + blen, sep, headers, report)
+    if report is not None:
+        _account_gaps(d, start, start + _HEADER + blen, sep, headers, report)
     scode = (d[start].astype(np.int64) << 8) | d[start + 1]
     return _Framing(start=start, length=blen, code=scode)
 
@@ -537,7 +540,7 @@ def looks_like_greis(raw: bytes) -> bool:
     head = np.frombuffer(raw[:16384], dtype=np.uint8)
     if head.size < 2 * (_HEADER + 1):
         return False
-    fr = _frame(head, GreisIngestReport())
+    fr = _frame(head, None)
     if fr.start.size < 3:
         return False
     covered = int((fr.length + _HEADER).sum())

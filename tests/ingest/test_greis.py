@@ -23,7 +23,13 @@ from morpinet_data.cli import app
 from morpinet_data.errors import InputFormatError, MorpinetError
 from morpinet_data.frames import geodetic_to_ned
 from morpinet_data.ingest.rtk import read_rtk_log
-from morpinet_data.ingest.rtk_greis import greis_checksum, looks_like_greis, read_greis
+from morpinet_data.ingest.rtk_greis import (
+    GreisIngestReport,
+    _frame,
+    greis_checksum,
+    looks_like_greis,
+    read_greis,
+)
 from morpinet_data.simulate import RebuildConfig, rebuild_rtk_track
 
 ORIGIN = RebuildConfig().origin
@@ -276,6 +282,27 @@ def test_gzip_and_detection_by_content(tmp_path, jps, track):
     assert looks_like_greis(jps.read_bytes())
     assert not looks_like_greis(track.write_nmea(tmp_path / "g.nmea").read_bytes())
     assert read_rtk_log(tmp_path / "g.nmea").format == "nmea"
+
+
+def test_framing_for_the_sniff_is_the_framing_of_the_read(tmp_path, jps, track):
+    """``looks_like_greis`` frames without accounting the gaps: the same messages as
+    the reader's framing, on a clean log, a damaged one and an NMEA head."""
+    raw = bytearray(jps.read_bytes())
+    msgs = _messages(bytes(raw))
+    raw[msgs[40][0] + 12] ^= 0x10  # a failed check
+    damaged = bytes(raw[: msgs[60][0]]) + b"garbage!" + bytes(raw[msgs[60][0] :])
+    nmea = track.write_nmea(tmp_path / "g.nmea").read_bytes()
+    skipped = []
+    for data in (jps.read_bytes(), damaged, damaged[:16384], nmea[:16384]):
+        d = np.frombuffer(data, dtype=np.uint8)
+        report = GreisIngestReport()
+        with_report, without = _frame(d, report), _frame(d, None)
+        for name in ("start", "length", "code"):
+            assert np.array_equal(getattr(with_report, name), getattr(without, name)), name
+        skipped.append(report.skipped_bytes)
+    # (16 KiB end inside a message: its bytes are skipped too)
+    assert skipped[0] == 0 and skipped[1] == len(b"garbage!") <= skipped[2]
+    assert skipped[3] > 0  # an NMEA head is no message: all skipped
 
 
 def test_leap_table_fallback_and_10_bit_weeks(tmp_path, track):
