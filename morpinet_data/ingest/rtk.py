@@ -103,6 +103,14 @@ def read_rtk_log(path: Path, date: str | None = None) -> RtkFixes:
     from morpinet_data.ingest.rtk_pos import read_pos
 
     raw = read_text_bytes(Path(path))
+    if not raw.strip():
+        what = "0 bytes" if not raw else f"{len(raw)} bytes, blank lines only"
+        gz = " once gunzipped" if Path(path).stat().st_size != len(raw) else ""
+        raise InputFormatError(
+            path,
+            None,
+            f"empty file ({what}{gz}): expected an RTK log (NMEA 0183, RTKLIB .pos or Javad GREIS)",
+        )
     head = raw[:4096].lstrip()
     if head.startswith(b"%") or Path(path).name.endswith((".pos", ".pos.gz")):
         return read_pos(path, raw)

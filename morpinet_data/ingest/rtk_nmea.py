@@ -123,7 +123,10 @@ def read_nmea(path: Path, raw: bytes, date: str | None = None) -> RtkFixes:
     ok = computed.astype(np.int64) == stated
     report.bad_checksum = int((~ok).sum()) + nochk
     report.skipped_lines -= nochk
-    sentences = sentences.filter(pl.Series(ok)).select("line", "text", "kind", "body")
+    checked, sentences = (
+        sentences,
+        sentences.filter(pl.Series(ok)).select("line", "text", "kind", "body"),
+    )
     # The fields of the sentences read, kind by kind: only the kinds used, and only
     # those the log has, are split (each query costs ~0.5 ms, even on no rows).
     fields = {
@@ -134,7 +137,7 @@ def read_nmea(path: Path, raw: bytes, date: str | None = None) -> RtkFixes:
 
     gga = fields.get("GGA")
     if gga is None:
-        raise InputFormatError(path, None, "no valid GGA sentence (position) in the log")
+        raise InputFormatError(path, None, _no_gga_reason(checked.filter(pl.Series(~ok))))
     f = pl.col("f")
     time_field = f.list.get(1)
     gga = gga.filter(f.list.len() >= 10).select(
@@ -245,6 +248,17 @@ def read_nmea(path: Path, raw: bytes, date: str | None = None) -> RtkFixes:
         data=data,
         report=report,
     )
+
+
+def _no_gga_reason(failed: pl.DataFrame) -> str:
+    """The error of a log without a valid GGA: how many GGA sentences of ``failed``
+    (the sentences whose checksum failed) there are and where the first one is, when
+    that is why (a log edited by hand, a talker id changed without its checksum)."""
+    msg = "no valid GGA sentence (position) in the log"
+    bad = failed.filter(pl.col("kind") == "GGA")["line"]
+    if bad.len() == 0:
+        return msg
+    return f"{msg}: {bad.len()} GGA sentence(s) fail their *hh checksum, the first on line {bad[0]}"
 
 
 def _gst_sigmas(gst: pl.DataFrame | None, gga_tod_us: npt.NDArray[np.int64]) -> list[pl.Series]:

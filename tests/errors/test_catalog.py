@@ -368,7 +368,7 @@ def _(c: Ctx) -> Case:
 @case("ingest", "rtk log empty")
 def _(c: Ctx) -> Case:
     (c.d / "rtk.nmea").write_bytes(b"")
-    return Case(_ingest_rtk(c, c.d / "rtk.nmea"), ["rtk.nmea"])
+    return Case(_ingest_rtk(c, c.d / "rtk.nmea"), ["rtk.nmea", "empty file (0 bytes)"])
 
 
 @case("ingest", "rtk greis log empty")
@@ -386,7 +386,18 @@ def _(c: Ctx) -> Case:
 @case("ingest", "rtk log every checksum wrong")
 def _(c: Ctx) -> Case:
     lines = [ln[:-2] + ("00" if ln[-2:] != "00" else "11") for ln in c.real.nmea_lines]
-    return Case(_ingest_rtk(c, _nmea(c, lines)), ["rtk.nmea", "GGA"])
+    first = next(i for i, ln in enumerate(lines) if ln[3:7] == "GGA,") + 1
+    return Case(
+        _ingest_rtk(c, _nmea(c, lines)),
+        ["rtk.nmea", "GGA", f"checksum, the first on line {first}"],
+    )
+
+
+@case("ingest", "rtk log gzip of blank lines")
+def _(c: Ctx) -> Case:
+    p = c.d / "rtk.nmea.gz"
+    p.write_bytes(gzip.compress(b"\r\n\n  \n"))
+    return Case(_ingest_rtk(c, p), ["rtk.nmea.gz", "empty file (6 bytes, blank lines only once"])
 
 
 @case("ingest", "rtk gzip truncated")
