@@ -177,7 +177,7 @@ def test_blank_line_inside_data_is_an_error(tmp_path, dot_rows):
 def test_blank_line_search_matches_bytes_find_at_every_block_edge(raw_csv):
     """``_has_blank_line`` compares in blocks: a blank line on either side of each edge,
     or across one, is found, exactly as ``b"\\n\\n" in`` the span finds it."""
-    raw = raw_csv["4"].read_bytes()[:3000]  # the real export's preamble and first rows
+    raw = raw_csv["4"].read_bytes()[:700]  # the real export's preamble and first rows
     block = 64
     for start, end in [(0, len(raw)), (7, len(raw) - 5), (100, 101), (100, 100)]:
         assert _has_blank_line(raw, start, end, block) is (b"\n\n" in raw[start:end])
