@@ -18,6 +18,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import re
+import stat
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, TypeVar, cast
@@ -250,11 +251,30 @@ def need_file(path: str | Path, what: str) -> None:
     """Refuse an input that is not an existing regular file, in one line naming it.
 
     Raises:
-        MorpinetError: ``path`` is a directory, or does not exist (``what``: what the
-            file should be, e.g. ``"raw MCAP"``).
+        MorpinetError: ``path`` is a directory, another kind of file (a device, a
+            FIFO, a socket), or does not exist (``what``: what the file should be,
+            e.g. ``"raw MCAP"``).
     """
     p = Path(path)
     if p.is_dir():
         raise MorpinetError(f"is a directory, expected a file ({what})", path=p)
     if not p.is_file():
+        kind = _special_kind(p)
+        if kind is not None:
+            raise MorpinetError(f"is {kind}, expected a regular file ({what})", path=p)
         raise MorpinetError(f"{what} not found", path=p)
+
+
+def _special_kind(p: Path) -> str | None:
+    """What ``p`` is when it exists but is neither a regular file nor a directory."""
+    try:
+        mode = p.stat().st_mode
+    except OSError:
+        return None
+    kinds = (
+        (stat.S_ISCHR, "a character device"),
+        (stat.S_ISBLK, "a block device"),
+        (stat.S_ISFIFO, "a FIFO (named pipe)"),
+        (stat.S_ISSOCK, "a socket"),
+    )
+    return next((name for test, name in kinds if test(mode)), "not a regular file")

@@ -270,6 +270,15 @@ def _(c: Ctx) -> Case:
     )
 
 
+@case("ingest", "imu export a named pipe")
+def _(c: Ctx) -> Case:
+    os.mkfifo(c.d / "fifo_4.csv")  # never opened: refused before any read
+    return Case(
+        ["ingest", "--imu", c.d / "fifo_4.csv", "--rtk", c.real.pos, "--out", c.d / "o.mcap"],
+        ["fifo_4.csv", "is a FIFO (named pipe), expected a regular file (IMU export)"],
+    )
+
+
 @case("ingest", "rtk file missing")
 def _(c: Ctx) -> Case:
     return Case(_ingest_rtk(c, c.d / "nope.nmea"), ["nope.nmea"])
@@ -572,6 +581,14 @@ def _(c: Ctx) -> Case:
 @case("sync", "raw mcap missing")
 def _(c: Ctx) -> Case:
     return Case(["sync", c.d / "nope.mcap", "--out", c.d / "s.mcap"], ["nope.mcap"])
+
+
+@case("sync", "raw mcap a character device")
+def _(c: Ctx) -> Case:
+    return Case(
+        ["sync", "/dev/null", "--out", c.d / "s.mcap"],
+        ["/dev/null", "is a character device, expected a regular file (raw MCAP)"],
+    )
 
 
 @case("sync", "raw mcap random bytes")
