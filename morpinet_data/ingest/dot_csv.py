@@ -251,6 +251,7 @@ def _split_preamble(text_head: str, path: Path) -> tuple[dict[str, str], list[st
         names = set(parts)
         if names & _HEADER_KEYS:
             return preamble, parts, i
+        _refuse_other_separator(line, i + 1, path)
         key = parts[0]
         if key.endswith(":"):
             preamble[key[:-1].strip()] = ",".join(parts[1:]).strip()
@@ -260,6 +261,19 @@ def _split_preamble(text_head: str, path: Path) -> tuple[dict[str, str], list[st
     raise InputFormatError(
         path, None, "no header line found (expected a line with PacketCounter and SampleTimeFine)"
     )
+
+
+def _refuse_other_separator(line: str, line_no: int, path: Path) -> None:
+    """A header written with another separator (a re-save in a spreadsheet with a
+    semicolon locale, a tab export) is named as such, not as "no header"."""
+    for sep, name in ((";", "semicolons"), ("\t", "tabs"), ("|", "bars")):
+        if {f.strip() for f in line.split(sep)} & _HEADER_KEYS:
+            raise InputFormatError(
+                path,
+                line_no,
+                f"the header's fields are separated by {name}; expected the comma-separated "
+                "Movella DOT export (PacketCounter,SampleTimeFine,...)",
+            )
 
 
 def _check_utf8(raw: bytes, path: Path) -> None:

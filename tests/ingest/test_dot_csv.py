@@ -198,6 +198,17 @@ def test_blank_line_past_the_first_block_of_a_whole_export_is_an_error(tmp_path,
         read_dot_csv(p)
 
 
+@pytest.mark.parametrize(("sep", "name"), [(";", "semicolons"), ("\t", "tabs")])
+def test_export_saved_with_another_separator_is_named(tmp_path, dot_rows, sep, name):
+    """A spreadsheet re-save in a semicolon locale (or a tab export) of the real rows."""
+    p, lines = _write(tmp_path, dot_rows)
+    header = next(i for i, ln in enumerate(lines) if ln.startswith("PacketCounter"))
+    text = "\n".join(ln.replace(", ", sep).replace(",", sep) for ln in lines)
+    p.write_text(text)  # (its "sep=," line becomes "sep=;" too)
+    with pytest.raises(InputFormatError, match=rf"r_4.csv:{header + 1}: .* separated by {name}"):
+        read_dot_csv(p)
+
+
 def test_truncated_final_line_is_dropped_and_counted(tmp_path, dot_rows):
     p, _ = _write(tmp_path, dot_rows)
     data = p.read_bytes()
