@@ -240,7 +240,12 @@ def dnet_predictor(model_dir: Path, backend: str = "auto") -> tuple[Callable[[Ar
         raise ValueError(f"backend {backend!r}: expected auto, onnx or torch")
     from morpinet_data.nav.dnet import load_state_dict_file
 
-    model = load_state_dict_file(Path(model_dir) / "weights.pt")
+    weights = Path(model_dir) / "weights.pt"
+    if not weights.is_file():
+        raise InputFormatError(
+            Path(model_dir), None, "no weights.pt in the model folder (a folder from `train`)"
+        )
+    model = load_state_dict_file(weights)
     zero = np.zeros(1, dtype=np.int64)
 
     def run_torch(win: Array) -> float:

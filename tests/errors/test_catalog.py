@@ -1465,7 +1465,10 @@ def _(c: Ctx) -> Case:
 @case("navigate", "model folder without weights")
 def _(c: Ctx) -> Case:
     (c.d / "model").mkdir()
-    return Case(_navigate(c, c.real.synced_mcap, c.d / "model"), ["weights.pt"])
+    return Case(
+        _navigate(c, c.real.synced_mcap, c.d / "model"),
+        ["model", "no weights.pt in the model folder"],
+    )
 
 
 @case("navigate", "out not mcap")
