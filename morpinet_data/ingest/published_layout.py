@@ -32,7 +32,8 @@ def syncdata_dir(root: Path) -> Path:
         if (cand / "rtk").is_dir():
             return cand
     raise MorpinetError(
-        f"{root}: not the public MoRPINet dataset (expected dataset/syncdata/rtk/ned_<traj>.npy)"
+        "not the public MoRPINet dataset (expected dataset/syncdata/rtk/ned_<traj>.npy)",
+        path=root,
     )
 
 

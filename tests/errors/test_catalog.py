@@ -808,6 +808,15 @@ def _(c: Ctx) -> Case:
     )
 
 
+@case("import-published", "root not the dataset")
+def _(c: Ctx) -> Case:
+    (c.d / "other" / "dataset").mkdir(parents=True)
+    return Case(
+        _import_one(c.d / "other", "g", c.d / "g.mcap"),
+        ["other: not the public MoRPINet dataset"],
+    )
+
+
 @case("import-published", "trajectory a has no imu files")
 def _(c: Ctx) -> Case:
     root = _root_copy(c)
@@ -1582,6 +1591,8 @@ def test_bad_input_is_one_line_and_leaves_nothing(name: str, tmp_path: Path, rea
     assert r.exit_code == c.code, (r.stderr, r.exception)
     assert "Traceback" not in r.output and "internal error" not in r.stderr, r.stderr
     assert len(lines) == 1 and lines[0].startswith("error: "), r.stderr
+    where = lines[0][len("error: ") :].split(": ", 1)[0]
+    assert not lines[0].startswith(f"error: {where}: {where}"), lines[0]  # named once
     for needle in c.needles:
         assert needle in lines[0], (needle, lines[0])
     assert files_under(tmp_path) == before, files_under(tmp_path) - before
