@@ -99,9 +99,11 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
     rich_markup_mode=None,  # plain click help: flags without a type column
 )
-err = Console(stderr=True)  # progress and summaries (silenced by -q)
-_errors = Console(stderr=True)  # errors and warnings (always)
-out = Console()
+# soft_wrap: a line is never broken at the console's width (80 columns when piped): a
+# path on stdout is read by scripts, and a warning or error stays one line.
+err = Console(stderr=True, soft_wrap=True)  # progress and summaries (silenced by -q)
+_errors = Console(stderr=True, soft_wrap=True)  # errors and warnings (always)
+out = Console(soft_wrap=True)
 
 
 def _fail(message: str) -> None:
@@ -283,6 +285,8 @@ def ingest(
         for w in r.warnings:
             _warn(f"{e.path}: {w}")
     _note(f"rtk: {res.fixes.report.epochs} epochs ({res.fixes.time_source})")
+    for w in res.fixes.report.warnings:
+        _warn(f"{res.fixes.path}: {w}")
     out.print(str(res.out), markup=False, highlight=False)
 
 

@@ -55,6 +55,24 @@ def test_ingest_sample_end_to_end(tmp_path, sample_dir):
     assert table.exit_code == 0 and "/rtk/status" in table.stdout
 
 
+def test_ingest_prints_the_rtk_logs_warnings(tmp_path, sample_dir):
+    """The sample's NMEA log with one GGA + RMC epoch written twice: the reader drops the
+    repeat with a warning, and the CLI prints it, as it prints the exports' warnings, on
+    one line; the output's path on stdout is not broken at 80 columns either."""
+    import gzip
+
+    lines = gzip.decompress((sample_dir / "rtk_g.nmea.gz").read_bytes()).splitlines(True)
+    log = tmp_path / "rtk.nmea"
+    log.write_bytes(b"".join(lines[:100] + lines[98:100] + lines[100:]))
+    out = tmp_path / ("a_folder_name_long_enough_to_pass_the_80_columns_of_a_pipe" * 2) / "g.mcap"
+    imu = str(sample_dir / "raw_imu_g_4.csv.gz")
+    cmd = [sys.executable, "-m", "morpinet_data.cli", "ingest", "--imu", imu, "--rtk", str(log)]
+    r = subprocess.run([*cmd, "--out", str(out)], capture_output=True, text=True, check=False)
+    assert r.returncode == 0, r.stderr
+    assert f"warning: {log}: dropped 1 repeated GGA fix(s) (the same epoch" in r.stderr
+    assert r.stdout == f"{out}\n"
+
+
 def test_import_published_then_inspect(tmp_path, data_root):
     out = tmp_path / "g.mcap"
     r = _run("import-published", "--root", str(data_root), "--recording", "g", "--out", str(out))
