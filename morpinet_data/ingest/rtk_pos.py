@@ -94,6 +94,7 @@ def read_pos(path: Path, raw: bytes) -> RtkFixes:
     calendar = "/" in first[0]
     lat_col = titles.index("latitude(deg)") + 1  # the time title spans two tokens
     need = lat_col + 5  # lat lon h Q ns
+    tok = _drop_cut_final_line(tok, need, raw, report)
     short = tok.filter(pl.col("t").list.len() < need)
     if short.height:
         raise InputFormatError(
@@ -180,6 +181,19 @@ def read_pos(path: Path, raw: bytes) -> RtkFixes:
         data=data,
         report=report,
     )
+
+
+def _drop_cut_final_line(
+    tok: pl.DataFrame, need: int, raw: bytes, report: RtkIngestReport
+) -> pl.DataFrame:
+    """A file cut off inside its last solution line (no newline after it, fewer than
+    ``need`` columns): that line is dropped with a warning, as the DOT CSV reader drops
+    a cut-off final row; a short line anywhere else stays an error."""
+    if raw.endswith(b"\n") or tok.height < 2 or tok["t"][-1].len() >= need:
+        return tok
+    report.skipped_lines += 1
+    report.warnings.append(f"line {int(tok['line'][-1])}: truncated final line dropped")
+    return tok.head(tok.height - 1)
 
 
 SIGMA_COLUMNS = {"sigma_north_m": "sdn(m)", "sigma_east_m": "sde(m)", "sigma_up_m": "sdu(m)"}

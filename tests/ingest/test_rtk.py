@@ -230,6 +230,29 @@ def test_pos_bad_q_and_bad_field(tmp_path, track):
         read_rtk_log(p)
 
 
+def test_pos_cut_off_inside_its_last_line(tmp_path, track):
+    """A .pos file (the rebuilt track) cut inside its last solution line's position:
+    that line is dropped with a warning; the same short line ended by a newline, or
+    anywhere but last, stays an error naming it."""
+    full = tmp_path / "g.pos"
+    track.write_pos(full)
+    text = full.read_text()
+    lines = text.splitlines()
+    last = lines[-1]
+    cut = "\n".join(lines[:-1]) + "\n" + last[: last.index(".", 30) + 3]  # inside latitude
+    p = tmp_path / "cut.pos"
+    p.write_text(cut)
+    fixes = read_rtk_log(p)
+    assert fixes.data.height == track.utc_ns.size - 1
+    assert fixes.report.warnings == [f"line {len(lines)}: truncated final line dropped"]
+    p.write_text(cut + "\n")
+    with pytest.raises(InputFormatError, match=rf"cut.pos:{len(lines)}: expected at least"):
+        read_rtk_log(p)
+    p.write_text("\n".join([*lines[:-2], last[:40], lines[-2]]))
+    with pytest.raises(InputFormatError, match=rf"cut.pos:{len(lines) - 1}: expected at least"):
+        read_rtk_log(p)
+
+
 def test_gzip_and_unknown_format(tmp_path, track):
     p = _nmea(tmp_path / "g.nmea", track)
     gz = tmp_path / "g.nmea.gz"
