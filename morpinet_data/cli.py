@@ -82,7 +82,7 @@ EngineOpt = Annotated[
     typer.Option(
         "--engine",
         envvar="MORPINET_ENGINE",
-        help="local (a process pool of --jobs) or ray (one Ray task per recording; "
+        help="local (--jobs workers on this machine) or ray (one Ray task per recording; "
         "RAY_ADDRESS names a cluster, else a local Ray of --jobs CPUs). Needs the scale extra.",
     ),
 ]
@@ -355,7 +355,8 @@ def windows(
         ),
     ] = None,
     jobs: Annotated[
-        int, _jobs("Workers: threads for recordings with an import hand-off, else processes.")
+        int,
+        _jobs("Worker threads, a recording each (decoding, zstd and Parquet run without the GIL)."),
     ] = 1,
     engine: EngineOpt = "local",
     import_published: Annotated[
