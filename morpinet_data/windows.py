@@ -111,6 +111,16 @@ def synced_mcap_path(rec: Recording, build: Path) -> Path:
     return BuildLayout(Path(build)).synced_mcap(rec.name, published=rec.source == "published")
 
 
+def _missing_synced(rec: Recording, mcap: Path, build: Path) -> str:
+    """The error for a recording whose synced MCAP is not built yet, with how to build it."""
+    if rec.source == "published":
+        how = "windows --import-published imports it, as make dataset does"
+    else:
+        raw = BuildLayout(Path(build)).raw_mcap(rec.name)
+        how = f"morpinet-data ingest ... --out {raw}, then morpinet-data sync {raw} --out {mcap}"
+    return f"synced MCAP of recording {rec.name!r} not found ({how}; or make dataset)"
+
+
 def usable_epochs(synced: SyncedRecording) -> npt.NDArray[np.bool_]:
     """(M,) epochs inside a motion span and outside every rejected span.
 
@@ -412,9 +422,7 @@ def build_dataset(
                 size[r.name] = sum(p.stat().st_size for p in traj.files)
         if root is None:
             if not mcap.exists():
-                raise MorpinetError(
-                    f"{mcap}: synced MCAP of recording {r.name!r} not found (run make dataset)"
-                )
+                raise MorpinetError(_missing_synced(r, mcap, build), path=mcap)
             size[r.name] = mcap.stat().st_size
         parquet = str(stage / "windows" / f"{r.slug}.parquet")
         jobs_list.append((r, str(mcap), parquet, pipe, root))

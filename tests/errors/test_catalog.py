@@ -1092,6 +1092,22 @@ def _(c: Ctx) -> Case:
     )
 
 
+@case("windows", "synced mcap of a raw recording missing")
+def _(c: Ctx) -> Case:
+    from realfiles import SAMPLE
+
+    p = c.d / "own.yaml"  # a user's pipeline of their own raw recording (the sample's files)
+    p.write_text(
+        "name: own\nrecordings:\n  - {name: g, source: raw, split: test, "
+        f"imu: {{'4': {SAMPLE / 'raw_imu_g_4.csv.gz'}}}, rtk: {SAMPLE / 'rtk_g.nmea.gz'}}}\n"
+    )
+    raw, synced = c.d / "b" / "mcap" / "raw" / "g.mcap", c.d / "b" / "mcap" / "synced" / "g.mcap"
+    return Case(
+        ["windows", p, "--build", c.d / "b"],
+        [f"{synced}: synced MCAP of recording 'g' not found", f"sync {raw} --out {synced}"],
+    )
+
+
 @case("windows", "--import-published: imu npy truncated")
 def _(c: Ctx) -> Case:
     p = _mini(c)
