@@ -651,6 +651,7 @@ def load_split(
     flt = pads.field("split").isin(splits)
     if recordings is not None:
         flt = flt & pads.field("recording").isin(list(recordings))
+    flt_all = flt
     if clean:
         flt = flt & (pads.field("flags") == 0)
     try:
@@ -658,8 +659,20 @@ def load_split(
     except (pa.ArrowException, OSError, ValueError) as exc:
         raise _bad_window_file(root, exc) from None
     if table.num_rows == 0:
+        which = f" of recording(s) {', '.join(recordings)}" if recordings is not None else ""
+        flagged = (
+            pads.dataset(root, format="parquet", schema=WINDOW_SCHEMA).count_rows(filter=flt_all)
+            if clean
+            else 0
+        )
+        if flagged:
+            why = f"all {flagged} (a row per IMU) are flagged by the cleaning (flags != 0)"
+        elif recordings is not None:
+            why = "the dataset has none of them in that split"
+        else:
+            why = f"the pipeline needs recordings with split: {splits[0]}"
         raise InputFormatError(
-            dataset_dir, None, f"no windows for split {splits} (recordings {recordings})"
+            dataset_dir, None, f"no windows{which} in split {' or '.join(splits)}: {why}"
         )
     samples = table.column("samples").combine_chunks()
     # One memcpy from the Arrow buffer (read-only) into a writable tensor.

@@ -218,6 +218,26 @@ def test_missing_mcap_and_broken_contract_leave_nothing(tmp_path, synced_dir, da
     assert not list(tmp_path.glob(".ds*"))
 
 
+def test_load_split_says_why_a_split_has_no_windows(tmp_path, synced_dir, data_root):
+    """No recording in the split, none of the named ones, or every window flagged."""
+    recs = [{"name": "h", "source": "published", "split": "train"}]
+    p = _pipeline(tmp_path, recs)
+    doc = yaml.safe_load(p.read_text())
+    doc["cleaning"] = {"max_distance_m": 1e-6}  # no window of h moves less than 1 um
+    p.write_text(yaml.safe_dump(doc))
+    out = tmp_path / "ds"
+    card = build_dataset(load_pipeline(p, data_root), synced_dir, out)
+    assert card.splits["train"].windows_after == 0 < card.splits["train"].windows_before
+    n = load_split(out, "train", clean=False).x.shape[0]  # a row per IMU and window
+    assert n == 5 * card.splits["train"].windows_before
+    with pytest.raises(InputFormatError, match=rf"no windows in split train: all {n} .* flagged"):
+        load_split(out, "train")
+    with pytest.raises(InputFormatError, match="split test: the pipeline needs recordings with"):
+        load_split(out, "test")
+    with pytest.raises(InputFormatError, match=r"recording\(s\) zz in split train: .* none of"):
+        load_split(out, "train", recordings=["zz"])
+
+
 def test_load_split_errors(tmp_path):
     with pytest.raises(InputFormatError, match="not a dataset directory"):
         load_split(tmp_path, "train")
