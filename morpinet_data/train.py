@@ -248,7 +248,9 @@ def _split_indices(
     if not val.any():
         raise MorpinetError(
             f"by-recording validation: none of {list(cfg.val_recordings)} is in the training split "
-            f"({', '.join(sorted(set(recordings.tolist())))})"
+            f"({', '.join(sorted(set(recordings.tolist())))}); name training recordings in "
+            "training.val_recordings, or use --validation paper (a random training.val_fraction "
+            "of the windows, 0.1 by default)"
         )
     return np.flatnonzero(~val), np.flatnonzero(val)
 

@@ -86,8 +86,9 @@ def test_training_is_deterministic_and_learns(small, tmp_path):
 def test_by_recording_validation_needs_a_training_recording(small):
     pipe, build = small
     cfg = TrainConfig.from_pipeline(pipe.training, val_recordings=["zz"])
-    with pytest.raises(MorpinetError, match="none of \\['zz'\\] is in the training split"):
+    with pytest.raises(MorpinetError, match="none of \\['zz'\\] is in the training split") as e:
         train_dnet(build / "datasets" / "small", cfg)
+    assert "training.val_recordings, or use --validation paper" in str(e.value)  # the remedy
     with pytest.raises(MorpinetError, match="unknown key"):
         TrainConfig.from_pipeline({"epochz": 3})
 
