@@ -231,8 +231,8 @@ def imu_id_from_path(path: Path) -> str:
     return m.group(1)
 
 
-def _fields(line: str) -> list[str]:
-    parts = [p.strip() for p in line.split(",")]
+def _fields(line: str, sep: str = ",") -> list[str]:
+    parts = [p.strip() for p in line.split(sep)]
     while parts and parts[-1] == "":
         parts.pop()
     return parts
@@ -267,7 +267,7 @@ def _refuse_other_separator(line: str, line_no: int, path: Path) -> None:
     """A header written with another separator (a re-save in a spreadsheet with a
     semicolon locale, a tab export) is named as such, not as "no header"."""
     for sep, name in ((";", "semicolons"), ("\t", "tabs"), ("|", "bars")):
-        if {f.strip() for f in line.split(sep)} & _HEADER_KEYS:
+        if set(_fields(line, sep)) & _HEADER_KEYS:
             raise InputFormatError(
                 path,
                 line_no,
