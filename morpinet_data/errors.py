@@ -16,6 +16,7 @@ input file into an :class:`InputFormatError` naming that file.
 from __future__ import annotations
 
 import contextlib
+import errno
 import functools
 import re
 import stat
@@ -256,21 +257,24 @@ def need_file(path: str | Path, what: str) -> None:
             e.g. ``"raw MCAP"``).
     """
     p = Path(path)
-    if p.is_dir():
-        raise MorpinetError(f"is a directory, expected a file ({what})", path=p)
-    if not p.is_file():
-        kind = _special_kind(p)
-        if kind is not None:
-            raise MorpinetError(f"is {kind}, expected a regular file ({what})", path=p)
-        raise MorpinetError(f"{what} not found", path=p)
-
-
-def _special_kind(p: Path) -> str | None:
-    """What ``p`` is when it exists but is neither a regular file nor a directory."""
     try:
         mode = p.stat().st_mode
-    except OSError:
-        return None
+    except OSError as exc:
+        if exc.errno not in _MISSING_ERRNOS:  # as Path.is_file: other errors propagate
+            raise
+        raise MorpinetError(f"{what} not found", path=p) from None
+    if stat.S_ISDIR(mode):
+        raise MorpinetError(f"is a directory, expected a file ({what})", path=p)
+    if not stat.S_ISREG(mode):
+        raise MorpinetError(f"is {_file_kind(mode)}, expected a regular file ({what})", path=p)
+
+
+# What Path.is_file and Path.is_dir take for "no such file" (pathlib's ignored errnos).
+_MISSING_ERRNOS = (errno.ENOENT, errno.ENOTDIR, errno.EBADF, errno.ELOOP)
+
+
+def _file_kind(mode: int) -> str:
+    """What a file of ``mode`` (``st_mode``) is that is neither regular nor a directory."""
     kinds = (
         (stat.S_ISCHR, "a character device"),
         (stat.S_ISBLK, "a block device"),
