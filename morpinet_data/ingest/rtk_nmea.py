@@ -123,10 +123,8 @@ def read_nmea(path: Path, raw: bytes, date: str | None = None) -> RtkFixes:
     ok = computed.astype(np.int64) == stated
     report.bad_checksum = int((~ok).sum()) + nochk
     report.skipped_lines -= nochk
-    checked, sentences = (
-        sentences,
-        sentences.filter(pl.Series(ok)).select("line", "text", "kind", "body"),
-    )
+    checked = sentences  # every sentence, for the error of a log without a valid GGA
+    sentences = checked.filter(pl.Series(ok)).select("line", "text", "kind", "body")
     # The fields of the sentences read, kind by kind: only the kinds used, and only
     # those the log has, are split (each query costs ~0.5 ms, even on no rows).
     fields = {
