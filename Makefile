@@ -33,7 +33,7 @@ $(INSTALLED): pyproject.toml
 # the reference machine) every process would compile each of its modules from source
 # again (paired runs of make dataset PIPELINE=paper: 0.13-0.30 s of 2.6-3.0 s). Every
 # rule that runs the package depends on $(STAMP), the installed and compiled environment.
-$(STAMP): $(INSTALLED) $(wildcard morpinet_data/*.py morpinet_data/*/*.py)
+$(STAMP): $(INSTALLED) $(wildcard morpinet_data/*.py morpinet_data/*/*.py morpinet_data/*/*/*.py)
 	$(PY) -m compileall -q morpinet_data
 	touch $@
 venv: $(STAMP)  ## create .venv with everything installed
@@ -86,7 +86,7 @@ export MORPINET_ENGINE := $(ENGINE)
 # fresh build; the same output and errors, tested).
 $(PLAN): $(PIPELINE_FILE) | $(STAMP)
 	@mkdir -p $(@D)
-	$(PY) -m morpinet_data.plan $< --data "$(DATA)" --stamps $(@D) > $@.tmp && mv $@.tmp $@
+	$(PY) -m morpinet_data.dataset.plan $< --data "$(DATA)" --stamps $(@D) > $@.tmp && mv $@.tmp $@
 # Written by `plan` only when the hashed sections change (no recipe of their own).
 $(BUILD)/pipelines/%.sha256: ;
 ifneq ($(filter dataset evaluate train ingest sync import $(BUILD)/%,$(or $(MAKECMDGOALS),help)),)

@@ -39,7 +39,7 @@ import polars as pl  # noqa: E402
 
 from morpinet_data.ingest.dot_csv import column_name, read_dot_csv, write_dot_csv  # noqa: E402
 from morpinet_data.ingest.rtk import read_rtk_log  # noqa: E402
-from morpinet_data.ingest.rtk_nmea import write_nmea  # noqa: E402
+from morpinet_data.ingest.rtk.nmea import write_nmea  # noqa: E402
 
 SIZES = (1, 4, 16)
 _GGA_CODE = {"fixed": 4, "float": 5, "dgps": 2, "single": 1, "none": 0}
@@ -132,11 +132,11 @@ def peak_rss_mib() -> float:
 def _stage(args: list[str]) -> dict[str, float]:
     """One stage in this process: {seconds, peak_mib, base_mib}."""
     stage, work = args[0], Path(args[1])
-    from morpinet_data.contracts import read_raw, write_raw_mcap
+    from morpinet_data.dataset.pipeline import load_pipeline
+    from morpinet_data.dataset.windows import build_dataset
     from morpinet_data.ingest.dot_csv import read_dot_csv as read_csv
-    from morpinet_data.pipeline import load_pipeline
-    from morpinet_data.sync import synchronize, write_sync_result
-    from morpinet_data.windows import build_dataset
+    from morpinet_data.mcap.contracts import read_raw, write_raw_mcap
+    from morpinet_data.sync.align import synchronize, write_sync_result
 
     base = peak_rss_mib()
     t0 = time.perf_counter()

@@ -1,7 +1,7 @@
 """Scale-out figures of the Ray engine over a fleet of recordings (run by ``make bench``).
 
 A fleet of ``--fleet`` synced recordings (default 200) is generated from the
-public dataset (:mod:`morpinet_data.fleet`: time-shifted, rotated about
+public dataset (:mod:`morpinet_data.synth.fleet`: time-shifted, rotated about
 gravity, IMUs mixed), then the windows stage (the same per-recording function
 ``windows`` runs) is mapped over it:
 
@@ -33,10 +33,10 @@ from typing import Any
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from morpinet_data.engine import Engine  # noqa: E402
-from morpinet_data.fleet import generate_fleet  # noqa: E402
-from morpinet_data.pipeline import Recording, load_pipeline  # noqa: E402
-from morpinet_data.windows import _one_recording  # noqa: E402
+from morpinet_data.dataset.pipeline import Recording, load_pipeline  # noqa: E402
+from morpinet_data.dataset.windows import _one_recording  # noqa: E402
+from morpinet_data.scale.engine import Engine  # noqa: E402
+from morpinet_data.synth.fleet import generate_fleet  # noqa: E402
 
 
 def _timed(job: tuple[Any, ...]) -> dict[str, Any]:
@@ -61,9 +61,9 @@ def _noop(_: int) -> dict[str, Any]:
 
 def _ingest_sync_cost(tmp: Path) -> dict[str, float]:
     """One raw recording (the sample: g, 2 IMUs, 175 s) through ingest + sync, in-process."""
-    from morpinet_data.contracts import read_raw
-    from morpinet_data.engine import Job, run_job
-    from morpinet_data.manifest import ManifestRecording, ingest_sync_stage
+    from morpinet_data.mcap.contracts import read_raw
+    from morpinet_data.scale.engine import Job, run_job
+    from morpinet_data.scale.manifest import ManifestRecording, ingest_sync_stage
 
     sample = REPO / "data" / "sample"
     rec = ManifestRecording(

@@ -57,13 +57,13 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from morpinet_data import __version__  # noqa: E402
-from morpinet_data.contracts import (  # noqa: E402
+from morpinet_data.errors import MorpinetError  # noqa: E402
+from morpinet_data.ingest import list_trajectories, load_published, read_dot_csv, read_rtk_log  # noqa: E402
+from morpinet_data.mcap.contracts import (  # noqa: E402
     read_raw,
     write_published_mcap,
     write_raw_mcap,
 )
-from morpinet_data.errors import MorpinetError  # noqa: E402
-from morpinet_data.ingest import list_trajectories, load_published, read_dot_csv, read_rtk_log  # noqa: E402
 
 
 def cpu_ticks() -> tuple[int, int] | None:
@@ -264,7 +264,7 @@ def bench_greis(sample: Path, tmp: Path) -> dict[str, float]:
 
     import numpy as np
 
-    from morpinet_data.ingest.rtk_greis import write_greis
+    from morpinet_data.ingest.rtk.greis import write_greis
 
     nmea = tmp / "rtk_g.nmea"
     nmea.write_bytes(gzip.decompress((sample / "rtk_g.nmea.gz").read_bytes()))
@@ -303,7 +303,7 @@ def bench_greis(sample: Path, tmp: Path) -> dict[str, float]:
 
 
 def bench_sync(sample: Path, tmp: Path) -> dict[str, float]:
-    from morpinet_data.sync import synchronize, write_sync_result
+    from morpinet_data.sync.align import synchronize, write_sync_result
 
     raw = tmp / "sample_raw.mcap"
     write_raw_mcap(
@@ -324,7 +324,7 @@ def bench_sync(sample: Path, tmp: Path) -> dict[str, float]:
 def bench_dataset(tmp: Path, data: Path) -> dict[str, float]:
     import subprocess
 
-    from morpinet_data.windows import load_split
+    from morpinet_data.dataset.windows import load_split
 
     def run() -> None:
         build = tmp / "paper_build"
@@ -354,9 +354,9 @@ def bench_dataset(tmp: Path, data: Path) -> dict[str, float]:
 def bench_evaluate(build: Path, data: Path) -> dict[str, float]:
     import torch
 
-    from morpinet_data.evaluate import EvalConfig, evaluate
-    from morpinet_data.nav.dnet import load_state_dict_file
-    from morpinet_data.pipeline import load_pipeline
+    from morpinet_data.dataset.pipeline import load_pipeline
+    from morpinet_data.evaluation.evaluate import EvalConfig, evaluate
+    from morpinet_data.model.dnet import load_state_dict_file
 
     torch.set_num_threads(2)
     pipe = load_pipeline(REPO / "pipelines" / "paper.yaml", data)
@@ -405,7 +405,7 @@ def _navigate_child(args: tuple[str, str, bool]) -> dict[str, float]:
 
     from growth import peak_rss_mib
 
-    from morpinet_data.nav.stream import dnet_predictor, navigate
+    from morpinet_data.evaluation.stream import dnet_predictor, navigate
 
     synced, out, trace = args
     predict, backend = dnet_predictor(REPO / "models" / "paper", "auto")

@@ -38,7 +38,7 @@ def _busy(cpu: int | None = None) -> subprocess.Popen[bytes]:
 
 
 def _epoch(ds: Path, threads: int, repeat: int, batch_split: int | None = None) -> list[float]:
-    from morpinet_data.train import TrainConfig, train_dnet
+    from morpinet_data.model.train import TrainConfig, train_dnet
 
     split = {} if batch_split is None else {"batch_split": batch_split}
     out = []
@@ -52,7 +52,7 @@ def _epoch(ds: Path, threads: int, repeat: int, batch_split: int | None = None) 
 def _latency(threads: int, calls: int = 2000) -> dict[str, float]:
     import torch
 
-    from morpinet_data.nav.dnet import DNet
+    from morpinet_data.model.dnet import DNet
 
     torch.set_num_threads(threads)
     model = DNet().eval()
@@ -78,7 +78,7 @@ def measure(ds: Path, threads: int = 1, repeat: int = 3) -> dict[str, object]:
     busy one pinned to different CPUs (a diagnostic: what is left without the
     scheduler putting both on one core).
     """
-    from morpinet_data.train import TrainConfig
+    from morpinet_data.model.train import TrainConfig
 
     res: dict[str, object] = {
         "threads": threads,

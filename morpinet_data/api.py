@@ -1,6 +1,6 @@
 """The Python API: one function per stage, each writing all of its outputs.
 
-The command line (:mod:`morpinet_data.cli`) only parses arguments, calls these and
+The command line (:mod:`morpinet_data.cli.app`) only parses arguments, calls these and
 prints; the benchmarks and tests call the same functions::
 
     from pathlib import Path
@@ -27,20 +27,20 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from morpinet_data.core.memory import keep_freed_memory
 from morpinet_data.errors import MorpinetError, need_file
-from morpinet_data.layout import MODEL_CARD, ONNX, REPORT_MD, WEIGHTS, BuildLayout, slug
-from morpinet_data.memory import keep_freed_memory
+from morpinet_data.paths import MODEL_CARD, ONNX, REPORT_MD, WEIGHTS, BuildLayout, slug
 from morpinet_data.records import JSON, DatasetCard, JSONObject, Metrics, ModelCard, SyncReport
 
 if TYPE_CHECKING:
-    from morpinet_data.engine import Engine
+    from morpinet_data.dataset.pipeline import Pipeline
+    from morpinet_data.evaluation.stream import NavigateResult
     from morpinet_data.ingest.dot_csv import DotExport
     from morpinet_data.ingest.rtk import RtkFixes
-    from morpinet_data.nav.dnet import DNet
-    from morpinet_data.nav.stream import NavigateResult
-    from morpinet_data.pipeline import Pipeline
-    from morpinet_data.sync import SyncConfig
-    from morpinet_data.train import TrainConfig, TrainResult
+    from morpinet_data.model.dnet import DNet
+    from morpinet_data.model.train import TrainConfig, TrainResult
+    from morpinet_data.scale.engine import Engine
+    from morpinet_data.sync.align import SyncConfig
 
 __all__ = [
     "EvaluateResult",
@@ -94,7 +94,7 @@ def _need_torch(verb: str) -> None:
 
 def _engine(kind: str, jobs: int) -> Engine | None:
     """``None`` for the default local path, else the engine (ray: checked installed first)."""
-    from morpinet_data.engine import ENGINES, Engine, require_ray
+    from morpinet_data.scale.engine import ENGINES, Engine, require_ray
 
     if kind not in ENGINES:
         raise MorpinetError(f"--engine {kind!r}: expected {' or '.join(ENGINES)}")
@@ -105,7 +105,7 @@ def _engine(kind: str, jobs: int) -> Engine | None:
 
 
 def _pipeline(pipeline: Path | Pipeline, data: Path | None, check_sources: bool = True) -> Pipeline:
-    from morpinet_data.pipeline import as_pipeline
+    from morpinet_data.dataset.pipeline import as_pipeline
 
     return as_pipeline(pipeline, data, check_sources)
 
@@ -138,15 +138,15 @@ def ingest(
     """
     import re
 
-    from morpinet_data.contracts import (
+    from morpinet_data.ingest.dot_csv import read_dot_csv
+    from morpinet_data.ingest.rtk import read_rtk_log
+    from morpinet_data.mcap.contracts import (
         EncodedExport,
         EncodedFixes,
         encode_export,
         encode_fixes,
         write_encoded_raw_mcap,
     )
-    from morpinet_data.ingest.dot_csv import read_dot_csv
-    from morpinet_data.ingest.rtk import read_rtk_log
 
     specs = [s if isinstance(s, tuple) else (None, Path(s)) for s in imu]
     if not specs:
@@ -159,7 +159,7 @@ def ingest(
         raise MorpinetError(f"--date {date!r}: expected YYYY-MM-DD", path=rtk)
     from concurrent.futures import ThreadPoolExecutor
 
-    from morpinet_data.engine import usable_cpus
+    from morpinet_data.scale.engine import usable_cpus
 
     total = len(specs) + 2
 
@@ -218,9 +218,9 @@ def sync(
     ``report``: also write the :class:`~morpinet_data.records.SyncReport` JSON;
     ``plot``: also write the evidence PNG.
     """
-    from morpinet_data.atomic import check_output_paths
-    from morpinet_data.contracts import read_raw
-    from morpinet_data.sync import synchronize, write_sync_result
+    from morpinet_data.core.atomic import check_output_paths
+    from morpinet_data.mcap.contracts import read_raw
+    from morpinet_data.sync.align import synchronize, write_sync_result
 
     need_file(Path(raw), "raw MCAP")
     _need_out(Path(out), ".mcap")
@@ -240,7 +240,7 @@ def sync(
     if report is not None:
         typed.write(Path(report))
     if plot is not None:
-        from morpinet_data.plots import plot_sync
+        from morpinet_data.sync.plots import plot_sync
 
         plot_sync(result, Path(plot))
     _tick(progress, 4, 4, "done")
@@ -263,11 +263,11 @@ def ingest_sync(
     engine: str = "local",
     progress: ProgressFn | None = None,
 ) -> list[dict[str, Any]]:
-    """Ingest and sync every raw recording of a manifest (:mod:`morpinet_data.manifest`),
+    """Ingest and sync every raw recording of a manifest (:mod:`morpinet_data.scale.manifest`),
     one task per recording on ``engine``; ``out_dir`` a folder or a pyarrow.fs URI
     (``raw/``, ``synced/``, ``sync/`` under it). Returns one summary per recording."""
-    from morpinet_data.engine import Engine
-    from morpinet_data.manifest import ingest_sync_manifest, load_manifest
+    from morpinet_data.scale.engine import Engine
+    from morpinet_data.scale.manifest import ingest_sync_manifest, load_manifest
 
     need_file(Path(manifest), "manifest")
     eng = _engine(engine, jobs) or Engine("local", jobs)
@@ -297,10 +297,10 @@ def import_published(
 
     Exactly one of ``out`` (one recording) or ``out_dir`` (``<slug>.mcap`` each; those
     newer than their arrays are skipped unless ``force``). ``jobs`` worker threads
-    (``engine="ray"``: one Ray task per trajectory, see :mod:`morpinet_data.engine`).
+    (``engine="ray"``: one Ray task per trajectory, see :mod:`morpinet_data.scale.engine`).
     """
-    from morpinet_data.contracts import import_published_job
     from morpinet_data.ingest.published import load_published, synced_is_current
+    from morpinet_data.mcap.contracts import import_published_job
 
     eng = _engine(engine, jobs)
     root = Path(root)
@@ -391,7 +391,7 @@ def windows(
     ``import_published``: import the published recordings whose synced MCAP is missing
     or older than its arrays first, in the same workers (see :func:`build_dataset`).
     """
-    from morpinet_data.windows import build_dataset
+    from morpinet_data.dataset.windows import build_dataset
 
     eng = _engine(engine, jobs)
     pipe = _pipeline(pipeline, data)
@@ -423,7 +423,7 @@ def plan(
     project: Path | None = None,
 ) -> str:
     """The make rules that build a pipeline's dataset; ``stamps``: also write its stamps."""
-    from morpinet_data.plan import plan_text
+    from morpinet_data.dataset.plan import plan_text
 
     return plan_text(pipeline, data, stamps, (project or Path.cwd()).resolve())
 
@@ -460,13 +460,13 @@ def train(
 
     Every epoch checkpoints into ``out``; ``resume`` continues a killed run from there
     (the same final weights as an uninterrupted run). ``engine="ray"``: Ray Train, DDP
-    over gloo on ``workers`` CPU workers (:mod:`morpinet_data.train_ray`; no resume).
+    over gloo on ``workers`` CPU workers (:mod:`morpinet_data.model.train_ray`; no resume).
     """
     _need_torch("train")
     if engine == "ray" and resume:
         raise MorpinetError("--resume is for local training; Ray training starts afresh")
     eng = _engine(engine, workers)
-    from morpinet_data.train import TrainConfig, save_model, train_dnet
+    from morpinet_data.model.train import TrainConfig, save_model, train_dnet
 
     if validation is not None and validation not in ("paper", "by-recording"):
         raise MorpinetError(f"--validation {validation!r}: expected paper or by-recording")
@@ -493,7 +493,7 @@ def train(
         )
 
     if eng is not None:
-        from morpinet_data.train_ray import save_ray_model, train_dnet_ray
+        from morpinet_data.model.train_ray import save_ray_model, train_dnet_ray
 
         result = train_dnet_ray(ds, cfg, workers)
         card = save_ray_model(result, cfg, ds, target, workers)
@@ -513,7 +513,7 @@ class LoadedModel:
 
 def load_model(model_dir: Path | None = None, weights: Path | None = None) -> LoadedModel:
     """A model folder from ``train`` (``weights.pt`` + ``model.json``) or a bare state_dict."""
-    from morpinet_data.contracts import sha256_file
+    from morpinet_data.mcap.contracts import sha256_file
 
     if (model_dir is None) == (weights is None):
         raise MorpinetError(
@@ -522,7 +522,7 @@ def load_model(model_dir: Path | None = None, weights: Path | None = None) -> Lo
     path = Path(weights) if weights is not None else Path(str(model_dir)) / WEIGHTS
     need_file(path, "weights file")
     _need_torch("loading D-Net")
-    from morpinet_data.nav.dnet import load_state_dict_file
+    from morpinet_data.model.dnet import load_state_dict_file
 
     info: JSONObject = {"source": str(path), "weights_sha256": sha256_file(path)}
     if model_dir is not None and (Path(model_dir) / MODEL_CARD).exists():
@@ -573,10 +573,10 @@ def evaluate(
     the heading filter); default: the pipeline's, else the model card's
     ``evaluation.gyro_bias`` under the honest protocol, else ``none``.
     """
-    from morpinet_data.contracts import sha256_file
-    from morpinet_data.evaluate import EvalConfig
-    from morpinet_data.evaluate import evaluate as run_evaluation
-    from morpinet_data.report import plot_tracks, write_report
+    from morpinet_data.evaluation.evaluate import EvalConfig
+    from morpinet_data.evaluation.evaluate import evaluate as run_evaluation
+    from morpinet_data.evaluation.report import plot_tracks, write_report
+    from morpinet_data.mcap.contracts import sha256_file
 
     if heading is not None and heading not in ("fusion", "madgwick"):
         raise MorpinetError(f"--heading {heading!r}: expected fusion or madgwick")
@@ -639,8 +639,8 @@ def evaluate(
 
 def _write_results_mcaps(pipe: Pipeline, build: Path, target: Path, tracks: dict[str, Any]) -> None:
     """One results MCAP per test recording (``<target>/<recording>.mcap``; results_mcap.py)."""
-    from morpinet_data.results_mcap import write_results_mcap
-    from morpinet_data.windows import synced_mcap_path
+    from morpinet_data.dataset.windows import synced_mcap_path
+    from morpinet_data.evaluation.results_mcap import write_results_mcap
 
     for rec in pipe.by_split("test"):
         if rec.name in tracks:
@@ -658,8 +658,8 @@ def navigate(synced: Path, model_dir: Path, out: Path, backend: str = "auto") ->
     window each 0.2 s) -> a pose-stream MCAP (``nav/stream.py``). ``backend``: ``auto``
     (ONNX Runtime when ``MODEL/dnet.onnx`` exists and onnxruntime is installed), ``onnx``
     or ``torch``."""
-    from morpinet_data.nav.stream import dnet_predictor
-    from morpinet_data.nav.stream import navigate as run_navigator
+    from morpinet_data.evaluation.stream import dnet_predictor
+    from morpinet_data.evaluation.stream import navigate as run_navigator
 
     need_file(Path(synced), "synced MCAP")
     _need_out(Path(out), ".mcap")
@@ -690,7 +690,7 @@ def export_onnx(
         raise MorpinetError(
             "export-onnx needs onnx, which is not installed: pip install 'morpinet-data[onnx]'"
         ) from None
-    from morpinet_data.nav.onnx import export_dnet
+    from morpinet_data.model.onnx import export_dnet
 
     export_dnet(loaded.model, target)
     return target

@@ -32,8 +32,8 @@ from functools import cache
 from pathlib import Path
 from typing import ClassVar, TypeAlias, TypeVar, Union
 
+from morpinet_data.core.timebase import ClockModel, Span  # the sync report's clocks and spans
 from morpinet_data.errors import InputFormatError, SchemaError
-from morpinet_data.timebase import ClockModel, Span  # the sync report's clocks and spans
 
 __all__ = [
     "JSON",
@@ -58,7 +58,7 @@ R = TypeVar("R", bound="Record")
 def _validator(schema: str) -> object:
     import jsonschema
 
-    from morpinet_data.schema_files import load_schema
+    from morpinet_data.core.schema_files import load_schema
 
     # The shipped schemas are checked against the meta-schema by the tests
     # (test_every_shipped_schema_is_valid...), not again in every process.
@@ -145,7 +145,7 @@ class Record:
 
     def write(self, path: Path) -> Path:
         """Validate and write atomically to ``path``; returns ``path``."""
-        from morpinet_data.atomic import atomic_output
+        from morpinet_data.core.atomic import atomic_output
 
         text = self.to_json().encode()
         with atomic_output(Path(path)) as f:
@@ -245,7 +245,7 @@ class DatasetCard(Record):
     ``features`` (dtype, shape, names, units per Parquet column), ``rates`` (IMU and
     RTK Hz), ``stats`` (per channel and ``dist_m``: mean, std, min, max, quantiles of
     the training split's clean windows) and ``files`` (sha256 of each Parquet file)
-    are written by :mod:`morpinet_data.dataset_card`.
+    are written by :mod:`morpinet_data.dataset.card`.
     """
 
     SCHEMA: ClassVar[str] = "record.dataset"

@@ -5,8 +5,8 @@ What it writes (deterministic: same inputs, same bytes):
 * ``raw_imu_g_4.csv.gz``, ``raw_imu_g_5.csv.gz``: the publisher's raw DOT exports
   of trajectory g, byte for byte, gzip-compressed (level 9, no name/time stamp).
 * ``rtk_g.nmea.gz``: an RTK log rebuilt from ``syncdata/rtk/ned_g.npy`` (no raw
-  RTK log was ever published) with :func:`morpinet_data.simulate.rebuild_rtk_track`
-  and the default :class:`~morpinet_data.simulate.RebuildConfig`: WGS84 origin
+  RTK log was ever published) with :func:`morpinet_data.synth.simulate.rebuild_rtk_track`
+  and the default :class:`~morpinet_data.synth.simulate.RebuildConfig`: WGS84 origin
   (32.1133 N, 34.8044 E, 40 m), published epoch 0 at 2024-06-01T09:00:00Z,
   80 s static before and 60 s after the motion (Gaussian noise 8 mm horizontal,
   15 mm vertical, seed 7), RTK fixed throughout, GGA + RMC at 10 Hz.
@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from morpinet_data.simulate import RebuildConfig, rebuild_rtk_track
+from morpinet_data.synth.simulate import RebuildConfig, rebuild_rtk_track
 
 
 def _gzip(src: bytes, dst: Path) -> None:

@@ -19,16 +19,18 @@ from typing import Any
 
 import numpy as np
 
-from morpinet_data.contracts import read_synced
-from morpinet_data.evaluate import (
+from morpinet_data.dataset.pipeline import load_pipeline
+from morpinet_data.dataset.windows import recording_windows, synced_mcap_path
+from morpinet_data.evaluation.evaluate import (
     EvalConfig,
     _raw_gyro_bias,
     compared_errors,
     predict_distances,
     publisher_psi0,
 )
+from morpinet_data.mcap.contracts import read_synced
+from morpinet_data.model.dnet import load_state_dict_file
 from morpinet_data.nav.dead_reckoning import dead_reckon, position_errors
-from morpinet_data.nav.dnet import load_state_dict_file
 from morpinet_data.nav.heading import (
     HONEST_FUSION,
     PUBLISHER_FUSION,
@@ -38,8 +40,6 @@ from morpinet_data.nav.heading import (
     wrap_pi,
 )
 from morpinet_data.nav.morpi import calibrate_gain, publisher_gain, publisher_morpi
-from morpinet_data.pipeline import load_pipeline
-from morpinet_data.windows import recording_windows, synced_mcap_path
 
 REPO = Path(__file__).resolve().parents[1]
 

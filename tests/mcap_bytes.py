@@ -48,6 +48,6 @@ def json_from_cdr(msg_text: bytes, data: bytes) -> bytes:
     another tool would write for it: the same field names and values."""
     import json
 
-    from morpinet_data.cdr import parse_flat_msg
+    from morpinet_data.mcap.cdr import parse_flat_msg
 
     return json.dumps(parse_flat_msg(msg_text.decode()).decode_one(data)).encode()

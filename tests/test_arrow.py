@@ -1,4 +1,4 @@
-"""Arrow arrays built from buffers (morpinet_data.arrow) against pyarrow's own conversions.
+"""Arrow arrays built from buffers (morpinet_data.core.arrow) against pyarrow's own conversions.
 
 Real data: the columns of the embedded sample's IMU 4 export (data/sample).
 """
@@ -13,7 +13,7 @@ import numpy as np
 import pyarrow as pa
 import pytest
 
-from morpinet_data.arrow import binary_array, from_numpy, repeat_string, table, to_numpy
+from morpinet_data.core.arrow import binary_array, from_numpy, repeat_string, table, to_numpy
 from morpinet_data.ingest.dot_csv import DotExport
 
 

@@ -3,7 +3,7 @@ continue counters; the host's steal share is read from /proc/stat.
 
 Real data: the public dataset's published arrays (g, f, h, morpi_train/j) and the
 raw export raw_imu_g_4.csv with the sample's RTK log; the Ray bench's fleet is generated
-from the public dataset (morpinet_data.fleet: time-shifted, rotated, IMUs mixed).
+from the public dataset (morpinet_data.synth.fleet: time-shifted, rotated, IMUs mixed).
 """
 
 from __future__ import annotations
@@ -17,9 +17,9 @@ import pyarrow.parquet as pq
 import pytest
 import yaml
 
-from morpinet_data.contracts import import_published_job
-from morpinet_data.pipeline import load_pipeline
-from morpinet_data.windows import build_dataset
+from morpinet_data.dataset.pipeline import load_pipeline
+from morpinet_data.dataset.windows import build_dataset
+from morpinet_data.mcap.contracts import import_published_job
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 import lower_bound

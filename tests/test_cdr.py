@@ -1,4 +1,4 @@
-"""The synced IMU channels as flat ROS 2 messages in CDR (morpinet_data.cdr).
+"""The synced IMU channels as flat ROS 2 messages in CDR (morpinet_data.mcap.cdr).
 
 Checked against an independent implementation: the ``mcap-ros2-support`` package
 (the MCAP project's ROS 2 decoder and encoder for Python; the dev extra, absent from
@@ -19,8 +19,13 @@ import polars as pl
 import pytest
 from mcap.reader import make_reader
 
-from morpinet_data.cdr import CDR_LE_HEADER, decode_flat, encode_flat, parse_flat_msg
-from morpinet_data.contracts import (
+from morpinet_data.core.schema_files import msg_bytes
+from morpinet_data.errors import InputFormatError
+from morpinet_data.ingest.dot_csv import read_dot_csv, write_dot_csv
+from morpinet_data.ingest.published import load_published
+from morpinet_data.ingest.rtk import read_rtk_log
+from morpinet_data.mcap.cdr import CDR_LE_HEADER, decode_flat, encode_flat, parse_flat_msg
+from morpinet_data.mcap.contracts import (
     SCHEMA_SYNCED_IMU,
     SYNCED_IMU_CHANNELS,
     _synced_channels,
@@ -34,18 +39,13 @@ from morpinet_data.contracts import (
     write_encoded_raw_mcap,
     write_published_mcap,
 )
-from morpinet_data.errors import InputFormatError
-from morpinet_data.ingest.dot_csv import read_dot_csv, write_dot_csv
-from morpinet_data.ingest.published import load_published
-from morpinet_data.ingest.rtk import read_rtk_log
-from morpinet_data.mcap_io import (
+from morpinet_data.mcap.io import (
     ChannelStream,
     json_payloads,
     read_mcap,
     read_topic_frame,
     write_mcap,
 )
-from morpinet_data.schema_files import msg_bytes
 
 SAMPLE = Path(__file__).parent.parent / "data" / "sample"
 MIXED = """# every primitive, in an order that needs padding

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from morpinet_data.cli import app
+from morpinet_data.cli.app import app
 
 runner = CliRunner()
 
@@ -25,7 +25,7 @@ def test_ingest_sample_end_to_end(tmp_path, sample_dir):
         [
             sys.executable,
             "-m",
-            "morpinet_data.cli",
+            "morpinet_data.cli.app",
             "ingest",
             "--imu",
             str(sample_dir / "raw_imu_g_4.csv.gz"),
@@ -66,7 +66,7 @@ def test_ingest_prints_the_rtk_logs_warnings(tmp_path, sample_dir):
     log.write_bytes(b"".join(lines[:100] + lines[98:100] + lines[100:]))
     out = tmp_path / ("a_folder_name_long_enough_to_pass_the_80_columns_of_a_pipe" * 2) / "g.mcap"
     imu = str(sample_dir / "raw_imu_g_4.csv.gz")
-    cmd = [sys.executable, "-m", "morpinet_data.cli", "ingest", "--imu", imu, "--rtk", str(log)]
+    cmd = [sys.executable, "-m", "morpinet_data.cli.app", "ingest", "--imu", imu, "--rtk", str(log)]
     r = subprocess.run([*cmd, "--out", str(out)], capture_output=True, text=True, check=False)
     assert r.returncode == 0, r.stderr
     assert f"warning: {log}: dropped 1 repeated GGA fix(s) (the same epoch" in r.stderr
@@ -146,7 +146,7 @@ def test_missing_files_and_bad_options(tmp_path, sample_dir):
 
 
 def test_nmea_without_date_needs_date_flag(tmp_path, sample_dir, ned_g):
-    from morpinet_data.simulate import RebuildConfig, rebuild_rtk_track
+    from morpinet_data.synth.simulate import RebuildConfig, rebuild_rtk_track
 
     tr = rebuild_rtk_track(ned_g[:30], RebuildConfig(static_before_s=0, static_after_s=0))
     log = tr.write_nmea(tmp_path / "gga_only.nmea", with_rmc=False)
@@ -234,7 +234,7 @@ def test_sync_refuses_a_raw_file_that_is_not_raw(tmp_path, data_root):
 
 @pytest.mark.parametrize("pipeline", ["paper", "sample", "missing", "bad"])
 def test_the_makefile_s_lean_plan_entry_is_the_plan_verb(tmp_path, repo_root, data_root, pipeline):
-    """``python -m morpinet_data.plan`` (the Makefile's): the verb's stdout, stamps, error
+    """``python -m morpinet_data.dataset.plan`` (the Makefile's): the verb's stdout, stamps, error
     lines and exit status, in a process that imports no typer, rich or numpy."""
     path = {
         "missing": str(tmp_path / "none.yaml"),
@@ -244,7 +244,7 @@ def test_the_makefile_s_lean_plan_entry_is_the_plan_verb(tmp_path, repo_root, da
     runs = {}
     for how, cmd in (
         ("verb", [sys.executable, "-m", "morpinet_data", "plan"]),
-        ("lean", [sys.executable, "-m", "morpinet_data.plan"]),
+        ("lean", [sys.executable, "-m", "morpinet_data.dataset.plan"]),
     ):
         stamps = tmp_path / how
         args = [path, "--data", str(data_root), "--stamps", str(stamps)]
@@ -259,7 +259,7 @@ def test_the_makefile_s_lean_plan_entry_is_the_plan_verb(tmp_path, repo_root, da
         assert code == 0 and "DATASET_" in out and len(stamps) == 2 and not err
     else:
         assert code == 1 and not out and err.startswith("error: ") and err.count("\n") >= 1
-    probe = "import sys, morpinet_data.plan; print(sorted({'typer', 'rich', 'numpy'} & set(sys.modules)))"
+    probe = "import sys, morpinet_data.dataset.plan; print(sorted({'typer', 'rich', 'numpy'} & set(sys.modules)))"
     r = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True)
     assert r.stdout.strip() == "[]"
 
@@ -358,7 +358,7 @@ def test_boolean_flags_have_no_value_placeholder():
 def test_a_verb_that_needs_no_torch_does_not_import_it(tmp_path, sample_dir):
     code = (
         "import sys\n"
-        "from morpinet_data.cli import main\n"
+        "from morpinet_data.cli.app import main\n"
         f"sys.argv = ['morpinet-data', 'ingest', '--imu', {str(sample_dir / 'raw_imu_g_4.csv.gz')!r},"
         f" '--rtk', {str(sample_dir / 'rtk_g.nmea.gz')!r}, '--out', {str(tmp_path / 'g.mcap')!r}]\n"
         "try:\n    main()\nexcept SystemExit:\n    pass\n"

@@ -14,8 +14,8 @@ from pathlib import Path
 
 import pytest
 
-from morpinet_data.engine import Engine, Job, is_uri, join_uri, run_job, uri_exists
 from morpinet_data.errors import InputFormatError, MorpinetError
+from morpinet_data.scale.engine import Engine, Job, is_uri, join_uri, run_job, uri_exists
 
 
 def _gunzip_stage(_: None, paths) -> int:
@@ -71,7 +71,7 @@ def test_missing_ray_is_one_line(tmp_path, repo_root):
     """--engine ray without ray installed: exit 1 and one line naming the scale extra."""
     code = (
         "import sys; sys.modules['ray'] = None\n"
-        "from morpinet_data.cli import main\n"
+        "from morpinet_data.cli.app import main\n"
         "sys.argv = ['morpinet-data', 'windows', 'pipelines/sample.yaml', '--build', "
         f"{str(tmp_path)!r}, '--engine', 'ray']\n"
         "main()\n"
@@ -93,7 +93,7 @@ def test_unknown_engine_on_the_cli_is_one_line(repo_root, tmp_path):
         [
             sys.executable,
             "-m",
-            "morpinet_data.cli",
+            "morpinet_data.cli.app",
             "windows",
             "pipelines/sample.yaml",
             "--build",
@@ -117,9 +117,9 @@ def test_a_fleet_recording_is_its_base_shifted_rotated_and_remixed(data_root, tm
     on; the NED track is the base's turned about down (distances kept, m); ids renumbered."""
     import numpy as np
 
-    from morpinet_data.contracts import read_synced
-    from morpinet_data.fleet import generate_fleet, plan_fleet
     from morpinet_data.ingest.published import load_published
+    from morpinet_data.mcap.contracts import read_synced
+    from morpinet_data.synth.fleet import generate_fleet, plan_fleet
 
     specs = plan_fleet(data_root, 3, seed=5)
     assert specs == plan_fleet(data_root, 3, seed=5)
@@ -149,7 +149,7 @@ def test_ingest_sync_verb_on_the_local_engine(sample_dir, tmp_path, repo_root):
 
     import yaml
 
-    from morpinet_data.contracts import read_synced
+    from morpinet_data.mcap.contracts import read_synced
 
     (tmp_path / "m").mkdir()
     manifest = tmp_path / "m" / "fleet.yaml"
@@ -159,7 +159,7 @@ def test_ingest_sync_verb_on_the_local_engine(sample_dir, tmp_path, repo_root):
         "rtk": str(sample_dir / "rtk_g.nmea.gz"),
     }
     manifest.write_text(yaml.safe_dump({"recordings": [rec]}))
-    cli = [sys.executable, "-m", "morpinet_data.cli", "ingest-sync", str(manifest), "--out-dir"]
+    cli = [sys.executable, "-m", "morpinet_data.cli.app", "ingest-sync", str(manifest), "--out-dir"]
     r = subprocess.run(
         [*cli, str(tmp_path / "out")], cwd=repo_root, capture_output=True, text=True, timeout=300
     )

@@ -24,23 +24,23 @@ import pytest
 from mcap.reader import NonSeekingReader, make_reader
 from typer.testing import CliRunner
 
-from morpinet_data.cli import app
-from morpinet_data.contracts import (
+from morpinet_data.cli.app import app
+from morpinet_data.dataset.pipeline import load_pipeline
+from morpinet_data.evaluation.evaluate import EvalConfig, _recording
+from morpinet_data.evaluation.stream import dnet_predictor, navigate
+from morpinet_data.ingest.dot_csv import read_dot_csv
+from morpinet_data.ingest.published import load_published
+from morpinet_data.ingest.rtk import read_rtk_log
+from morpinet_data.ingest.rtk.nmea import nmea_checksums
+from morpinet_data.ingest.rtk.pos import write_pos
+from morpinet_data.mcap.contracts import (
     read_raw,
     read_synced,
     write_published_mcap,
     write_raw_mcap,
 )
-from morpinet_data.evaluate import EvalConfig, _recording
-from morpinet_data.ingest.dot_csv import read_dot_csv
-from morpinet_data.ingest.published import load_published
-from morpinet_data.ingest.rtk import read_rtk_log
-from morpinet_data.ingest.rtk_nmea import nmea_checksums
-from morpinet_data.ingest.rtk_pos import write_pos
-from morpinet_data.mcap_io import read_mcap, read_topic_frame
-from morpinet_data.nav.dnet import load_state_dict_file
-from morpinet_data.nav.stream import dnet_predictor, navigate
-from morpinet_data.pipeline import load_pipeline
+from morpinet_data.mcap.io import read_mcap, read_topic_frame
+from morpinet_data.model.dnet import load_state_dict_file
 
 OFFICIAL = Path(__file__).parent / "foxglove_schemas"
 FIVE_MIN_NS = 300 * 10**9

@@ -12,16 +12,16 @@ import numpy as np
 import pytest
 import yaml
 
-from morpinet_data.contracts import (
+from morpinet_data.dataset.handoff import handoff_path, read_handoff, synced_for_windows
+from morpinet_data.dataset.pipeline import load_pipeline
+from morpinet_data.dataset.windows import build_dataset
+from morpinet_data.ingest.published import load_published
+from morpinet_data.mcap.contracts import (
     import_published_job,
     read_synced,
     sha256_file,
     write_published_mcap,
 )
-from morpinet_data.handoff import handoff_path, read_handoff, synced_for_windows
-from morpinet_data.ingest.published import load_published
-from morpinet_data.pipeline import load_pipeline
-from morpinet_data.windows import build_dataset
 
 NAMES = ("g", "f", "morpi_train/j", "h")
 

@@ -15,18 +15,18 @@ from mcap.reader import NonSeekingReader, make_reader
 from mcap.stream_reader import CRCValidationError
 from mcap_bytes import DATA_END, mcap_records, replaced_in_metadata
 
-from morpinet_data.cdr import parse_flat_msg
-from morpinet_data.contracts import (
+from morpinet_data.errors import InputFormatError
+from morpinet_data.ingest.dot_csv import column_name, read_dot_csv
+from morpinet_data.ingest.rtk import read_rtk_log
+from morpinet_data.mcap.cdr import parse_flat_msg
+from morpinet_data.mcap.contracts import (
     SCHEMA_DIR,
     SCHEMA_NAMES,
     load_schema,
     schema_names,
     write_raw_mcap,
 )
-from morpinet_data.errors import InputFormatError
-from morpinet_data.ingest.dot_csv import column_name, read_dot_csv
-from morpinet_data.ingest.rtk import read_rtk_log
-from morpinet_data.mcap_io import (
+from morpinet_data.mcap.io import (
     ChannelStream,
     json_payloads,
     read_mcap,

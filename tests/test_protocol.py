@@ -13,8 +13,9 @@ import pytest
 import yaml
 from scipy.linalg import expm
 
-from morpinet_data.contracts import write_published_mcap
-from morpinet_data.evaluate import (
+from morpinet_data.dataset.pipeline import load_pipeline
+from morpinet_data.dataset.windows import build_dataset
+from morpinet_data.evaluation.evaluate import (
     EvalConfig,
     compared_errors,
     evaluate,
@@ -22,10 +23,9 @@ from morpinet_data.evaluate import (
     window_headings,
 )
 from morpinet_data.ingest.published import load_published
-from morpinet_data.nav.dnet import load_state_dict_file
+from morpinet_data.mcap.contracts import write_published_mcap
+from morpinet_data.model.dnet import load_state_dict_file
 from morpinet_data.nav.morpi import strapdown_heading
-from morpinet_data.pipeline import load_pipeline
-from morpinet_data.windows import build_dataset
 
 TESTS = ("d", "e", "f", "g")
 CROPS = ("morpi_train/a", "morpi_train/j", "morpi_train/k", "morpi_train/n")

@@ -20,17 +20,17 @@ from mcap.reader import make_reader
 ray = pytest.importorskip("ray")
 DecoderFactory = pytest.importorskip("mcap_ros2.decoder").DecoderFactory
 
-from morpinet_data.contracts import (  # noqa: E402
+from morpinet_data.dataset.pipeline import load_pipeline  # noqa: E402
+from morpinet_data.dataset.windows import WINDOW_SCHEMA, build_dataset  # noqa: E402
+from morpinet_data.ingest.published import load_published  # noqa: E402
+from morpinet_data.mcap.contracts import (  # noqa: E402
     SCHEMA_SYNCED_IMU,
     SYNCED_IMU_CHANNELS,
     decode_synced_imu,
     read_synced,
     write_published_mcap,
 )
-from morpinet_data.engine import Engine  # noqa: E402
-from morpinet_data.ingest.published import load_published  # noqa: E402
-from morpinet_data.pipeline import load_pipeline  # noqa: E402
-from morpinet_data.windows import WINDOW_SCHEMA, build_dataset  # noqa: E402
+from morpinet_data.scale.engine import Engine  # noqa: E402
 
 RAY2 = Engine("ray", jobs=2)
 # Short recordings (about 45 s each) keep Ray's tasks and training small.
@@ -150,7 +150,7 @@ def test_engine_ray_windows_equal_local_rows_and_bytes(build, data_root):
 
 def test_ingest_sync_manifest_on_ray_with_file_uris(tmp_path, sample_dir):
     """A manifest with file:// inputs and a file:// output, on Ray, = the local engine's result."""
-    from morpinet_data.manifest import ingest_sync_manifest, load_manifest
+    from morpinet_data.scale.manifest import ingest_sync_manifest, load_manifest
 
     manifest = tmp_path / "fleet.yaml"
     uri = (sample_dir).resolve().as_uri()
@@ -200,8 +200,8 @@ def _flat(doc, prefix: str = "") -> dict:
 def test_train_on_ray_is_local_training_with_one_worker_and_runs_on_two(build, data_root):
     """Ray Train, 2 epochs: 1 worker = the local run up to float rounding (same data, batches,
     dropout stream); 2 workers (DDP over gloo) run and write the local model card + engine."""
-    from morpinet_data.train import TrainConfig, save_model, train_dnet
-    from morpinet_data.train_ray import save_ray_model, train_dnet_ray
+    from morpinet_data.model.train import TrainConfig, save_model, train_dnet
+    from morpinet_data.model.train_ray import save_ray_model, train_dnet_ray
 
     pipe = load_pipeline(build / "pipelines" / "t.yaml", data_root)
     ds = build / "datasets" / "train"

@@ -4,7 +4,7 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from morpinet_data.timebase import (
+from morpinet_data.core.timebase import (
     NS_PER_S,
     gps_minus_utc_s,
     gpst_ns_to_utc_ns,

@@ -17,15 +17,15 @@ import pytest
 import torch
 import yaml
 
-from morpinet_data.contracts import write_published_mcap
+from morpinet_data.dataset.pipeline import load_pipeline
+from morpinet_data.dataset.windows import build_dataset
 from morpinet_data.errors import MorpinetError
-from morpinet_data.evaluate import EvalConfig, evaluate
+from morpinet_data.evaluation.evaluate import EvalConfig, evaluate
 from morpinet_data.ingest.published import load_published
-from morpinet_data.nav.dnet import load_state_dict_file
-from morpinet_data.pipeline import load_pipeline
+from morpinet_data.mcap.contracts import write_published_mcap
+from morpinet_data.model.dnet import load_state_dict_file
+from morpinet_data.model.train import TrainConfig, save_model, train_dnet
 from morpinet_data.records import Checkpoint, ModelCard, validate_document
-from morpinet_data.train import TrainConfig, save_model, train_dnet
-from morpinet_data.windows import build_dataset
 
 
 @pytest.fixture(scope="module")
@@ -250,7 +250,7 @@ def test_batch_parts_give_the_same_bits_on_one_core_or_two(tiny, tmp_path):
     two = train_dnet(ds, cfg)
     code = (
         "import os, sys, hashlib; os.sched_setaffinity(0, {0}); "
-        "from pathlib import Path; from morpinet_data.train import TrainConfig, train_dnet; "
+        "from pathlib import Path; from morpinet_data.model.train import TrainConfig, train_dnet; "
         f"r = train_dnet(Path({str(ds)!r}), TrainConfig.from_pipeline({pipe.training!r}, epochs=2)); "
         "h = hashlib.sha256(); "
         "[h.update(v.numpy().tobytes()) for _, v in sorted(r.model.state_dict().items())]; "
@@ -274,8 +274,8 @@ def test_validation_in_blocks_is_one_pass_on_any_number_of_threads(small, data_r
     training windows, more than one block)."""
     from concurrent.futures import ThreadPoolExecutor
 
-    from morpinet_data.train import VAL_BLOCK_ROWS, deterministic_torch, validation_errors
-    from morpinet_data.windows import load_split
+    from morpinet_data.dataset.windows import load_split
+    from morpinet_data.model.train import VAL_BLOCK_ROWS, deterministic_torch, validation_errors
 
     _, build = small
     data = load_split(build / "datasets" / "small", "train")

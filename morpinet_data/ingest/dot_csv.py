@@ -35,8 +35,8 @@ import numpy as np
 import numpy.typing as npt
 import polars as pl
 
+from morpinet_data.core.timebase import unwrap_u32
 from morpinet_data.errors import InputFormatError, MorpinetError
-from morpinet_data.timebase import unwrap_u32
 
 __all__ = [
     "DotExport",
@@ -780,7 +780,7 @@ def write_dot_csv(
     blank line, the header, rows joined by ``row_separator`` with an optional
     trailing comma. Floats are printed shortest-round-trip. Atomic.
     """
-    from morpinet_data.atomic import atomic_output
+    from morpinet_data.core.atomic import atomic_output
 
     lines: list[str] = []
     if sep_line:

@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from morpinet_data.numerics import cumtrapz
+from morpinet_data.core.numerics import cumtrapz
 
 __all__ = ["GRAVITY_MPS2", "ins_2d", "ins_3d", "quaternion_scan", "static_bias"]
 

@@ -57,7 +57,7 @@ def test_touching_an_input_rebuilds_only_what_depends_on_it(built, repo_root):
     assert "morpinet-data ingest" not in definition and "morpinet-data sync" not in definition
     # ...while touching the pipeline file without changing its dataset sections re-plans only.
     same = _make(repo_root, "-n", "-W", "pipelines/sample.yaml", "dataset", build=built).stdout
-    assert "-m morpinet_data.plan" in same and "morpinet-data windows" not in same
+    assert "-m morpinet_data.dataset.plan" in same and "morpinet-data windows" not in same
 
 
 def test_two_clean_builds_are_byte_identical(built, repo_root, tmp_path):

@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 from realfiles import SAMPLE, Real, files_under, run_cli
 
-from morpinet_data.atomic import atomic_output, temporaries_of
+from morpinet_data.core.atomic import atomic_output, temporaries_of
 from morpinet_data.errors import (
     InputFormatError,
     MorpinetError,
@@ -68,7 +68,7 @@ def test_errors_keep_file_line_col_field_across_processes() -> None:
 def test_internal_error_is_one_line_and_debug_shows_the_traceback(
     real: Real, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import morpinet_data.inspect as inspect_mod
+    import morpinet_data.cli.inspect as inspect_mod
 
     def broken(path: Path) -> dict[str, object]:  # a bug below the CLI
         return {"x": 1 / 0}
@@ -132,7 +132,7 @@ def _limit_file_size() -> None:  # runs in the child before exec
 def test_file_size_limit_is_one_line_and_leaves_nothing(tmp_path: Path) -> None:
     out = tmp_path / "g.mcap"
     r = subprocess.run(
-        [sys.executable, "-m", "morpinet_data.cli", *_ingest_args(out)],
+        [sys.executable, "-m", "morpinet_data.cli.app", *_ingest_args(out)],
         capture_output=True,
         text=True,
         preexec_fn=_limit_file_size,
@@ -148,7 +148,7 @@ def test_file_size_limit_is_one_line_and_leaves_nothing(tmp_path: Path) -> None:
 
 def test_two_concurrent_writers_to_one_out(tmp_path: Path) -> None:
     out = tmp_path / "g.mcap"
-    cmd = [sys.executable, "-m", "morpinet_data.cli", *_ingest_args(out)]
+    cmd = [sys.executable, "-m", "morpinet_data.cli.app", *_ingest_args(out)]
     procs = [subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE) for _ in "ab"]
     for p in procs:
         _, err = p.communicate(timeout=300)

@@ -25,7 +25,7 @@ import pytest
 from mcap_bytes import CHUNK, json_from_cdr, mcap_records, replaced_in_metadata
 from realfiles import Real, files_under, run_cli, set_field
 
-from morpinet_data.schema_files import schema_bytes
+from morpinet_data.core.schema_files import schema_bytes
 
 VERBS = (
     "ingest",
@@ -649,7 +649,7 @@ def _(c: Ctx) -> Case:
 @case("sync", "foreign cdr mcap without packet_counter")
 def _(c: Ctx) -> Case:
     """The IMU channels as CDR of a flat type without packet_counter (its .msg says so)."""
-    from morpinet_data.cdr import FlatMessage, encode_flat, parse_flat_msg
+    from morpinet_data.mcap.cdr import FlatMessage, encode_flat, parse_flat_msg
 
     def no_counter(text: bytes) -> bytes:
         lines = [ln for ln in text.decode().splitlines() if "packet_counter" not in ln]
@@ -1585,7 +1585,7 @@ def test_the_catalog_covers_every_verb() -> None:
     """Every command of the CLI has cases (VERBS is checked against the app itself)."""
     import typer
 
-    from morpinet_data.cli import app
+    from morpinet_data.cli.app import app
 
     commands = set(typer.main.get_command(app).commands)  # type: ignore[attr-defined]
     assert set(VERBS) == commands
@@ -1620,7 +1620,7 @@ def test_sync_reads_through_a_corrupt_message_index(real: Real, tmp_path: Path) 
     sync gives the same synced recording as from the intact file (every array and the
     sync report; only the input's recorded sha256 differs). Until the reader checked what
     the index locates, this ended in an error, or for some bytes a crash."""
-    from morpinet_data.contracts import read_synced
+    from morpinet_data.mcap.contracts import read_synced
 
     p = _corrupt_record(real.raw_mcap, tmp_path / "g.mcap", 0x07)
     assert p.read_bytes() != real.raw_mcap.read_bytes()

@@ -30,13 +30,13 @@ from hypothesis import strategies as st
 from mcap_bytes import METADATA, json_from_cdr, mcap_records
 from realfiles import SAMPLE, Real
 
-from morpinet_data.contracts import read_raw, read_synced, write_raw_mcap
+from morpinet_data.cli.inspect import inspect_mcap
+from morpinet_data.core.schema_files import schema_bytes
+from morpinet_data.dataset.pipeline import load_pipeline
 from morpinet_data.errors import MorpinetError
 from morpinet_data.ingest.dot_csv import read_dot_csv
 from morpinet_data.ingest.rtk import read_rtk_log
-from morpinet_data.inspect import inspect_mcap
-from morpinet_data.pipeline import load_pipeline
-from morpinet_data.schema_files import schema_bytes
+from morpinet_data.mcap.contracts import read_raw, read_synced, write_raw_mcap
 
 ODD = [
     "",

@@ -26,11 +26,11 @@ from pathlib import Path
 import pytest
 from realfiles import SAMPLE_INGEST, Real, run_cli
 
-from morpinet_data.layout import CHECKPOINT, CHECKPOINT_META
+from morpinet_data.paths import CHECKPOINT, CHECKPOINT_META
 
 
 def _cli(args: list[object]) -> list[str]:
-    return [sys.executable, "-m", "morpinet_data.cli", *[str(a) for a in args]]
+    return [sys.executable, "-m", "morpinet_data.cli.app", *[str(a) for a in args]]
 
 
 def _hidden(root: Path) -> list[str]:

@@ -19,18 +19,18 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from typer.testing import CliRunner
 
-from morpinet_data.cli import app
+from morpinet_data.cli.app import app
+from morpinet_data.core.frames import geodetic_to_ned
 from morpinet_data.errors import InputFormatError, MorpinetError
-from morpinet_data.frames import geodetic_to_ned
 from morpinet_data.ingest.rtk import read_rtk_log
-from morpinet_data.ingest.rtk_greis import (
+from morpinet_data.ingest.rtk.greis import (
     GreisIngestReport,
     _frame,
     greis_checksum,
     looks_like_greis,
     read_greis,
 )
-from morpinet_data.simulate import RebuildConfig, rebuild_rtk_track
+from morpinet_data.synth.simulate import RebuildConfig, rebuild_rtk_track
 
 ORIGIN = RebuildConfig().origin
 
@@ -353,8 +353,8 @@ def test_raw_mcap_status_offsets(tmp_path, jps, sample_dir):
     import jsonschema
     from mcap.reader import make_reader
 
-    from morpinet_data.contracts import write_raw_mcap
     from morpinet_data.ingest.dot_csv import read_dot_csv
+    from morpinet_data.mcap.contracts import write_raw_mcap
 
     fixes = read_rtk_log(jps)
     out = tmp_path / "g.mcap"

@@ -15,13 +15,13 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from morpinet_data.core.frames import geodetic_to_ned
+from morpinet_data.core.timebase import NS_PER_S
 from morpinet_data.errors import InputFormatError, MorpinetError
-from morpinet_data.frames import geodetic_to_ned
 from morpinet_data.ingest.rtk import FixQuality, read_rtk_log
-from morpinet_data.ingest.rtk_nmea import nmea_checksums, write_nmea
-from morpinet_data.ingest.rtk_pos import write_pos
-from morpinet_data.simulate import RebuildConfig, rebuild_rtk_track
-from morpinet_data.timebase import NS_PER_S
+from morpinet_data.ingest.rtk.nmea import nmea_checksums, write_nmea
+from morpinet_data.ingest.rtk.pos import write_pos
+from morpinet_data.synth.simulate import RebuildConfig, rebuild_rtk_track
 
 
 @pytest.fixture(scope="module")

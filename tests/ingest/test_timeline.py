@@ -14,11 +14,11 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from morpinet_data.contracts import read_raw, write_raw_mcap
 from morpinet_data.ingest.dot_csv import read_dot_csv
 from morpinet_data.ingest.rtk import read_rtk_log
 from morpinet_data.ingest.timeline import ImuClock, estimate_imu_timeline
-from morpinet_data.mcap_io import read_mcap
+from morpinet_data.mcap.contracts import read_raw, write_raw_mcap
+from morpinet_data.mcap.io import read_mcap
 
 FIVE_MIN_NS = 300 * 10**9
 

@@ -14,8 +14,8 @@ import pytest
 import torch
 
 from morpinet_data.errors import InputFormatError
+from morpinet_data.model.dnet import DNet, dropout_mask, load_state_dict_file
 from morpinet_data.nav.dead_reckoning import dead_reckon, position_errors
-from morpinet_data.nav.dnet import DNet, dropout_mask, load_state_dict_file
 from morpinet_data.nav.heading import (
     PUBLISHER_FUSION,
     fusion_yaw_ccw,
@@ -213,7 +213,7 @@ def test_bad_weights_are_a_domain_error(tmp_path):
 def test_onnx_export_matches_torch(tmp_path):
     import onnxruntime as ort
 
-    from morpinet_data.nav.onnx import export_dnet
+    from morpinet_data.model.onnx import export_dnet
 
     torch.manual_seed(0)
     model = DNet().eval()

@@ -15,7 +15,7 @@ from morpinet_data.ingest import (
     read_dot_csv,
     read_rtk_log,
 )
-from morpinet_data.layout import BuildLayout
+from morpinet_data.paths import BuildLayout
 from morpinet_data.records import JSON, Checkpoint, DatasetCard, Metrics, ModelCard, SyncReport
 
 

@@ -1,0 +1,1 @@
+"""The ``morpinet-data`` command line: the typer app, the error boundary and ``inspect``."""

@@ -1,0 +1,1 @@
+"""Pipelines, windowed Parquet training sets, their dataset cards, the make plan and the synced-MCAP hand-off."""

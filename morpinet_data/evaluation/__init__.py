@@ -1,0 +1,1 @@
+"""Evaluation under both protocols, streaming navigation, the report and the results MCAP."""

@@ -1,0 +1,1 @@
+"""D-Net: the network, its training (local and Ray), its configuration and the ONNX export."""

@@ -1,0 +1,1 @@
+"""Running stages over many recordings: the local and Ray engines and fleet manifests."""

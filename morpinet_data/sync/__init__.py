@@ -1,0 +1,1 @@
+"""IMU <-> RTK synchronization from the signals alone (``morpinet-data sync``) and its evidence plot."""
