@@ -71,6 +71,24 @@ $(READERS)/node_modules/.installed: $(READERS)/package-lock.json $(READERS)/pack
 bench: $(STAMP)  ## speed benchmarks -> $(BUILD)/bench/bench.json
 	$(PY) bench/run.py --data "$(DATA)" --out $(BUILD)/bench/bench.json
 
+# --- documentation -------------------------------------------------------------------
+# The site from docs/ and mkdocs.yml (MkDocs + Material + mkdocstrings: the docs extra,
+# installed on first use), strict: a broken link or anchor, a page missing from the nav or
+# a docstring mkdocstrings cannot read fails. The performance page's tables come from
+# $(BUILD)/bench/bench.json (scripts/bench_table.py; "no bench run yet" without one).
+.PHONY: docs test-docs-slow
+DOCS_INSTALLED := $(VENV)/.docs-installed
+$(DOCS_INSTALLED): pyproject.toml | $(STAMP)
+	$(PY) -m pip install -q -e '.[docs]'
+	touch $@
+docs: $(DOCS_INSTALLED)  ## the documentation site: mkdocs build --strict -> $(BUILD)/site
+	MORPINET_BENCH_JSON=$(BUILD)/bench/bench.json NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --site-dir $(BUILD)/site
+
+# The documented commands marked slow (the public dataset's paper pipeline, full training);
+# make test runs the others (tests/docs).
+test-docs-slow: $(STAMP)  ## the slow documented commands of README.md and docs/ (paper pipeline, training)
+	$(PY) -m pytest -q tests/docs -m docs_slow
+
 # --- the pipeline's own rules (ingest, import, windows), generated from its YAML ---
 # `morpinet-data plan` writes one rule per stage with real file targets; make
 # re-generates the fragment when the pipeline file changes.

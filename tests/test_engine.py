@@ -81,7 +81,7 @@ def test_missing_ray_is_one_line(tmp_path, repo_root):
     )
     assert r.returncode == 1
     lines = r.stderr.strip().splitlines()
-    # The error boundary names the verb's main input (issue 8: the file is always named).
+    # The error boundary names the verb's main input (the file is always named).
     assert len(lines) == 1, r.stderr
     assert lines[0].startswith("error: pipelines/sample.yaml: ray is not installed"), r.stderr
     assert "morpinet-data[scale]" in lines[0]
