@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from morpinet_data.core.rates import SAMPLES_PER_EPOCH
 from morpinet_data.errors import MorpinetError
 
 __all__ = [
@@ -21,7 +22,6 @@ __all__ = [
     "synced_is_current",
 ]
 
-SAMPLES_PER_EPOCH = 12  # IMU samples (120 Hz) per RTK epoch (10 Hz)
 CROP_PREFIX = "morpi_train/"
 
 

@@ -5,25 +5,51 @@ epoch series around a chosen WGS84 origin: a static period before and after the
 motion at the first / last published position plus seeded Gaussian noise
 (RTK-fixed grade), the published epochs unchanged in between, and optional
 injected faults (an outage of missing epochs, a float-fix span with larger
-noise). Write it with :func:`morpinet_data.ingest.rtk.nmea.write_nmea`,
-:func:`morpinet_data.ingest.rtk.pos.write_pos` or
-:func:`morpinet_data.ingest.rtk.greis.write_greis` (``RebuiltTrack.write_*``).
+noise). Write it with :func:`morpinet_data.synth.nmea.write_nmea`,
+:func:`morpinet_data.synth.pos.write_pos` or
+:func:`morpinet_data.synth.greis.write_greis` (``RebuiltTrack.write_*``).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, TypedDict, Unpack
 
 import numpy as np
 import numpy.typing as npt
 
 from morpinet_data.core.frames import ned_to_geodetic
 
+if TYPE_CHECKING:
+    from morpinet_data.synth.pos import PosTimeForm, PosTimeSystem
+
 __all__ = ["RebuildConfig", "RebuiltTrack", "rebuild_rtk_track"]
 
 RTK_PERIOD_NS = 100_000_000
+
+
+class NmeaOptions(TypedDict, total=False):
+    """Options of :func:`morpinet_data.synth.nmea.write_nmea` beyond the track."""
+
+    hdop: float
+    talker: str
+    geoid_sep_m: float
+    with_rmc: bool
+
+
+class GreisOptions(TypedDict, total=False):
+    """Options of :func:`morpinet_data.synth.greis.write_greis` beyond the track."""
+
+    sigma_h_m: npt.NDArray[np.float64] | float
+    sigma_v_m: npt.NDArray[np.float64] | float
+    hdop: float
+    with_pg: bool
+    with_sg: bool
+    with_dp: bool
+    with_uo: bool
+    week_modulo_1024: bool
+    separator: bytes
 
 
 @dataclass(frozen=True)
@@ -71,9 +97,9 @@ class RebuiltTrack:
     satellites: npt.NDArray[np.int64]
     published_epoch: npt.NDArray[np.int64]  # index into ned (-1 in the padding)
 
-    def write_nmea(self, path: Path, **options: Any) -> Path:
-        """Write the track as a GGA + RMC NMEA log (options: see ``rtk_nmea.write_nmea``)."""
-        from morpinet_data.ingest.rtk.nmea import write_nmea
+    def write_nmea(self, path: Path, **options: Unpack[NmeaOptions]) -> Path:
+        """Write the track as a GGA + RMC NMEA log (options: see ``synth.nmea.write_nmea``)."""
+        from morpinet_data.synth.nmea import write_nmea
 
         write_nmea(
             path,
@@ -87,10 +113,10 @@ class RebuiltTrack:
         )
         return path
 
-    def write_greis(self, path: Path, **options: Any) -> Path:
+    def write_greis(self, path: Path, **options: Unpack[GreisOptions]) -> Path:
         """Write the track as a Javad GREIS log (GGA 4/5 -> solution type 4 fixed / 3 float;
-        [SG] sigmas 1 cm / 2 cm fixed, 15 cm / 25 cm float; options: ``rtk_greis.write_greis``)."""
-        from morpinet_data.ingest.rtk.greis import write_greis
+        [SG] sigmas 1 cm / 2 cm fixed, 15 cm / 25 cm float; options: ``synth.greis.write_greis``)."""
+        from morpinet_data.synth.greis import write_greis
 
         fixed = self.gga_quality == 4
         options.setdefault("sigma_h_m", np.where(fixed, 0.01, 0.15))
@@ -106,9 +132,14 @@ class RebuiltTrack:
         )
         return path
 
-    def write_pos(self, path: Path, time_system: str = "GPST", time_form: str = "calendar") -> Path:
+    def write_pos(
+        self,
+        path: Path,
+        time_system: PosTimeSystem = "GPST",
+        time_form: PosTimeForm = "calendar",
+    ) -> Path:
         """Write the track as an RTKLIB ``.pos`` file (GGA 4/5 -> Q 1/2)."""
-        from morpinet_data.ingest.rtk.pos import write_pos
+        from morpinet_data.synth.pos import write_pos
 
         write_pos(
             path,

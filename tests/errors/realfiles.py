@@ -22,7 +22,7 @@ from typer.testing import CliRunner
 from morpinet_data.cli.app import app
 from morpinet_data.ingest.rtk import read_rtk_log
 from morpinet_data.ingest.rtk.nmea import nmea_checksums
-from morpinet_data.ingest.rtk.pos import write_pos
+from morpinet_data.synth.pos import write_pos
 
 REPO = Path(__file__).resolve().parents[2]
 SAMPLE = REPO / "data" / "sample"

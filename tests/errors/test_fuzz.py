@@ -36,7 +36,9 @@ from morpinet_data.dataset.pipeline import load_pipeline
 from morpinet_data.errors import MorpinetError
 from morpinet_data.ingest.dot_csv import read_dot_csv
 from morpinet_data.ingest.rtk import read_rtk_log
-from morpinet_data.mcap.contracts import read_raw, read_synced, write_raw_mcap
+from morpinet_data.mcap.raw import read_raw
+from morpinet_data.mcap.synced import read_synced
+from morpinet_data.scale.raw_ingest import write_raw_mcap
 
 ODD = [
     "",

@@ -17,12 +17,12 @@ from hypothesis import strategies as st
 
 from morpinet_data.errors import InputFormatError, MorpinetError
 from morpinet_data.ingest.dot_csv import (
-    _has_blank_line,
     column_name,
     imu_id_from_path,
     read_dot_csv,
-    write_dot_csv,
 )
+from morpinet_data.ingest.dot_csv_rows import _has_blank_line
+from morpinet_data.synth.dot_csv import write_dot_csv
 
 APP_PREAMBLE = {
     "DeviceTag": "DOT_4",

@@ -13,7 +13,8 @@ import pytest
 
 from morpinet_data.core.timebase import unwrap_u32
 from morpinet_data.errors import InputFormatError
-from morpinet_data.ingest.dot_csv import read_dot_csv, unwrap_packet_counter, write_dot_csv
+from morpinet_data.ingest.dot_csv import read_dot_csv, unwrap_packet_counter
+from morpinet_data.synth.dot_csv import write_dot_csv
 
 
 def _lines(tmp_path, dot_rows):

@@ -25,11 +25,11 @@ from morpinet_data.errors import InputFormatError, MorpinetError
 from morpinet_data.ingest.rtk import read_rtk_log
 from morpinet_data.ingest.rtk.greis import (
     GreisIngestReport,
-    _frame,
     greis_checksum,
     looks_like_greis,
     read_greis,
 )
+from morpinet_data.ingest.rtk.greis.framing import frame_messages
 from morpinet_data.synth.simulate import RebuildConfig, rebuild_rtk_track
 
 ORIGIN = RebuildConfig().origin
@@ -296,7 +296,7 @@ def test_framing_for_the_sniff_is_the_framing_of_the_read(tmp_path, jps, track):
     for data in (jps.read_bytes(), damaged, damaged[:16384], nmea[:16384]):
         d = np.frombuffer(data, dtype=np.uint8)
         report = GreisIngestReport()
-        with_report, without = _frame(d, report), _frame(d, None)
+        with_report, without = frame_messages(d, report), frame_messages(d, None)
         for name in ("start", "length", "code"):
             assert np.array_equal(getattr(with_report, name), getattr(without, name)), name
         skipped.append(report.skipped_bytes)
@@ -354,7 +354,7 @@ def test_raw_mcap_status_offsets(tmp_path, jps, sample_dir):
     from mcap.reader import make_reader
 
     from morpinet_data.ingest.dot_csv import read_dot_csv
-    from morpinet_data.mcap.contracts import write_raw_mcap
+    from morpinet_data.scale.raw_ingest import write_raw_mcap
 
     fixes = read_rtk_log(jps)
     out = tmp_path / "g.mcap"

@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from morpinet_data.dataset.handoff import write_published_mcap
 from morpinet_data.errors import InputFormatError, MorpinetError
 from morpinet_data.ingest.published import list_trajectories, load_published
-from morpinet_data.mcap.contracts import imu_sample_times_ns, read_synced, write_published_mcap
+from morpinet_data.mcap.synced import imu_sample_times_ns, read_synced
 
 
 def test_listing_has_periodic_trajectories_and_crops(data_root):

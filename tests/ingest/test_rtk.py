@@ -19,8 +19,9 @@ from morpinet_data.core.frames import geodetic_to_ned
 from morpinet_data.core.timebase import NS_PER_S
 from morpinet_data.errors import InputFormatError, MorpinetError
 from morpinet_data.ingest.rtk import FixQuality, read_rtk_log
-from morpinet_data.ingest.rtk.nmea import nmea_checksums, write_nmea
-from morpinet_data.ingest.rtk.pos import write_pos
+from morpinet_data.ingest.rtk.nmea import nmea_checksums
+from morpinet_data.synth.nmea import write_nmea
+from morpinet_data.synth.pos import write_pos
 from morpinet_data.synth.simulate import RebuildConfig, rebuild_rtk_track
 
 

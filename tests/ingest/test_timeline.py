@@ -17,8 +17,9 @@ import pytest
 from morpinet_data.ingest.dot_csv import read_dot_csv
 from morpinet_data.ingest.rtk import read_rtk_log
 from morpinet_data.ingest.timeline import ImuClock, estimate_imu_timeline
-from morpinet_data.mcap.contracts import read_raw, write_raw_mcap
-from morpinet_data.mcap.io import read_mcap
+from morpinet_data.mcap.raw import read_raw
+from morpinet_data.mcap.reader import read_mcap
+from morpinet_data.scale.raw_ingest import write_raw_mcap
 
 FIVE_MIN_NS = 300 * 10**9
 

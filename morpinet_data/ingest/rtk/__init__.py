@@ -1,4 +1,4 @@
-"""Common types of the RTK log readers, and format detection.
+"""The RTK log readers' common records (from :mod:`.fixes`, re-exported) and format detection.
 
 A parsed log is an :class:`RtkFixes`: one row per epoch with UTC time (int64 ns),
 WGS84 geodetic position (degrees, metres above the ellipsoid where the log gives
@@ -8,14 +8,11 @@ the geoid separation, else above mean sea level, as the log states), one
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from enum import StrEnum
 from pathlib import Path
-
-import polars as pl
 
 from morpinet_data.errors import InputFormatError
 from morpinet_data.ingest.dot_csv import read_text_bytes
+from morpinet_data.ingest.rtk.fixes import FIXES_SCHEMA, FixQuality, RtkFixes, RtkIngestReport
 
 __all__ = [
     "FIXES_SCHEMA",
@@ -24,68 +21,6 @@ __all__ = [
     "RtkIngestReport",
     "read_rtk_log",
 ]
-
-
-class FixQuality(StrEnum):
-    """Fix quality of one RTK epoch, common to every log format."""
-
-    FIXED = "fixed"  # RTK fixed integer ambiguities: ground-truth grade (~cm)
-    FLOAT = "float"  # RTK float: decimetres to metres
-    DGPS = "dgps"  # code differential, SBAS
-    SINGLE = "single"  # stand-alone (also PPP and PPS: no RTK base)
-    NONE = "none"  # no fix, estimated, manual or simulated
-
-
-FIXES_SCHEMA: dict[str, pl.DataType] = {
-    "utc_ns": pl.Int64(),
-    "latitude_deg": pl.Float64(),
-    "longitude_deg": pl.Float64(),
-    "height_m": pl.Float64(),
-    "quality": pl.Utf8(),
-    "quality_code": pl.Int64(),
-    "satellites": pl.Int64(),
-    "hdop": pl.Float64(),
-    "line": pl.Int64(),
-    "text": pl.Utf8(),
-}
-
-
-@dataclass
-class RtkIngestReport:
-    """Line accounting of one RTK log."""
-
-    lines_read: int = 0
-    epochs: int = 0
-    bad_checksum: int = 0
-    skipped_lines: int = 0
-    no_fix_epochs: int = 0
-    warnings: list[str] = field(default_factory=list)
-
-    def to_json(self) -> dict[str, object]:
-        """Plain-JSON form for the ``ingest_report`` metadata record."""
-        return dict(self.__dict__)
-
-
-@dataclass(frozen=True)
-class RtkFixes:
-    """Epochs of one RTK log.
-
-    Attributes:
-        path: source file.
-        format: ``"nmea"``, ``"rtklib_pos"`` or ``"greis"``.
-        time_source: how absolute time was obtained, e.g. ``"GGA time of day + RMC
-            date, UTC"`` or ``"GPST column - 18 s leap seconds"``.
-        height_ref: ``"ellipsoid"`` or ``"msl"``.
-        data: frame with the columns of :data:`FIXES_SCHEMA`, sorted by ``utc_ns``.
-        report: line accounting.
-    """
-
-    path: Path
-    format: str
-    time_source: str
-    height_ref: str
-    data: pl.DataFrame
-    report: RtkIngestReport
 
 
 def read_rtk_log(path: Path, date: str | None = None) -> RtkFixes:

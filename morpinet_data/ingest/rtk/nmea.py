@@ -7,8 +7,8 @@ ZDA sentence nearest before it (or the same epoch's), with midnight roll-over.
 A log with GGA but no date sentence needs the date from the caller.
 
 Parsing is column-wise (polars string ops and a numpy XOR reduction for the
-checksums), not a loop over lines. :func:`write_nmea` is the matching writer
-(GGA + RMC per epoch), used to rebuild RTK logs and in tests.
+checksums), not a loop over lines. :func:`morpinet_data.synth.nmea.write_nmea` is the
+matching writer (GGA + RMC per epoch).
 """
 
 from __future__ import annotations
@@ -16,18 +16,17 @@ from __future__ import annotations
 import datetime as dt
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 import polars as pl
 
-from morpinet_data.core.atomic import atomic_output
 from morpinet_data.core.timebase import NS_PER_S
 from morpinet_data.errors import InputFormatError
-from morpinet_data.ingest.rtk import FIXES_SCHEMA, FixQuality, RtkFixes, RtkIngestReport
+from morpinet_data.ingest.rtk.checks import HEIGHT_RANGE_M, drop_repeated_epochs
+from morpinet_data.ingest.rtk.fixes import FIXES_SCHEMA, FixQuality, RtkFixes, RtkIngestReport
 
-__all__ = ["GGA_QUALITY", "nmea_checksums", "read_nmea", "write_nmea"]
+__all__ = ["GGA_QUALITY", "HEIGHT_RANGE_M", "drop_repeated_epochs", "nmea_checksums", "read_nmea"]
 
 # GGA fix-quality field -> common enum.
 GGA_QUALITY: dict[int, FixQuality] = {
@@ -43,7 +42,6 @@ GGA_QUALITY: dict[int, FixQuality] = {
     9: FixQuality.DGPS,  # SBAS/WAAS
 }
 _KINDS_USED = ("GGA", "RMC", "ZDA", "GST")  # position, dates, position sigmas
-_HEX = np.array([f"{i:02X}" for i in range(256)])
 _SENTENCE_RE = (
     r"\$(?P<body>(?P<talker>[A-Z]{2})(?P<kind>[A-Z]{3}),[^*$]*)\*(?P<cs>[0-9A-Fa-f]{2})\s*$"
 )
@@ -100,6 +98,47 @@ def read_nmea(path: Path, raw: bytes, date: str | None = None) -> RtkFixes:
     path = Path(path)
     if date is not None:
         _check_date(path, date)
+    fields, report = _checked_sentences(path, raw)
+    gga = _gga_fixes(path, fields["GGA"], report)
+    dated = _date_sentences(fields, path)
+    if dated is None:
+        if date is None:
+            raise InputFormatError(
+                path,
+                None,
+                "GGA alone has no date and the log has no RMC or ZDA sentence: pass --date YYYY-MM-DD",
+            )
+        day0 = dt.date.fromisoformat(date)
+        midnight = int(dt.datetime(day0.year, day0.month, day0.day, tzinfo=dt.UTC).timestamp())
+        tod = gga["tod_s"].to_numpy()
+        rollover = np.concatenate([[0], np.cumsum(np.diff(tod) < -43200)])
+        day_s = midnight + rollover * 86400
+        time_source = f"GGA time of day on the given date {date} (UTC)"
+    else:
+        day_s = _days_for(gga, dated)
+        time_source = "GGA time of day + RMC/ZDA date (UTC)"
+    tod_us = np.rint(gga["tod_s"].to_numpy() * 1e6).astype(np.int64)
+    utc = np.asarray(day_s, dtype=np.int64) * NS_PER_S + tod_us * 1000
+    has_sep = bool(gga["sep_m"].is_not_null().all())
+    data = _fix_table(path, gga, utc, has_sep)
+    data = data.with_columns(_gst_sigmas(fields.get("GST"), tod_us)).sort(
+        "utc_ns", maintain_order=True
+    )
+    data = drop_repeated_epochs(path, data, report, "GGA fix")
+    report.epochs = data.height
+    return RtkFixes(
+        path=path,
+        format="nmea",
+        time_source=time_source,
+        height_ref="ellipsoid" if has_sep else "msl",
+        data=data,
+        report=report,
+    )
+
+
+def _checked_sentences(path: Path, raw: bytes) -> tuple[dict[str, pl.DataFrame], RtkIngestReport]:
+    """The sentences of the kinds used whose checksum holds, by kind, with their fields
+    split (``f``), and the line accounting; raise when no valid GGA is left."""
     text = raw.decode("ascii", errors="replace")
     lines = pl.Series("text", text.split("\n")).str.strip_chars_end("\r")
     report = RtkIngestReport(lines_read=int((lines.str.len_chars() > 0).sum()))
@@ -132,10 +171,14 @@ def read_nmea(path: Path, raw: bytes, date: str | None = None) -> RtkFixes:
         for (kind,), frame in sentences.partition_by("kind", as_dict=True).items()
         if kind in _KINDS_USED
     }
-
-    gga = fields.get("GGA")
-    if gga is None:
+    if "GGA" not in fields:
         raise InputFormatError(path, None, _no_gga_reason(checked.filter(pl.Series(~ok))))
+    return fields, report
+
+
+def _gga_fixes(path: Path, gga: pl.DataFrame, report: RtkIngestReport) -> pl.DataFrame:
+    """The GGA epochs with a position: their fields parsed and checked (time, quality,
+    ranges); epochs without a position counted in ``report``."""
     f = pl.col("f")
     time_field = f.list.get(1)
     gga = gga.filter(f.list.len() >= 10).select(
@@ -185,29 +228,15 @@ def read_nmea(path: Path, raw: bytes, date: str | None = None) -> RtkFixes:
     if gga.height == 0:
         raise InputFormatError(path, None, "no GGA sentence with a position in the log")
     _check_ranges(path, gga)
+    return gga
 
-    dated = _date_sentences(fields, path)
-    if dated is None:
-        if date is None:
-            raise InputFormatError(
-                path,
-                None,
-                "GGA alone has no date and the log has no RMC or ZDA sentence: pass --date YYYY-MM-DD",
-            )
-        day0 = dt.date.fromisoformat(date)
-        midnight = int(dt.datetime(day0.year, day0.month, day0.day, tzinfo=dt.UTC).timestamp())
-        tod = gga["tod_s"].to_numpy()
-        rollover = np.concatenate([[0], np.cumsum(np.diff(tod) < -43200)])
-        day_s = midnight + rollover * 86400
-        time_source = f"GGA time of day on the given date {date} (UTC)"
-    else:
-        day_s = _days_for(gga, dated)
-        time_source = "GGA time of day + RMC/ZDA date (UTC)"
-    tod_us = np.rint(gga["tod_s"].to_numpy() * 1e6).astype(np.int64)
-    utc = np.asarray(day_s, dtype=np.int64) * NS_PER_S + tod_us * 1000
 
+def _fix_table(
+    path: Path, gga: pl.DataFrame, utc: npt.NDArray[np.int64], has_sep: bool
+) -> pl.DataFrame:
+    """The fixes' frame (:data:`FIXES_SCHEMA`) of the checked GGA epochs at UTC ``utc``;
+    heights above the ellipsoid when every GGA gives the geoid separation."""
     sep = gga["sep_m"]
-    has_sep = bool(sep.is_not_null().all())
     height = gga["alt_msl_m"] + (sep if has_sep else 0.0)
     codes = gga["quality_code"].to_numpy()
     unknown = ~np.isin(codes, list(GGA_QUALITY))
@@ -218,7 +247,7 @@ def read_nmea(path: Path, raw: bytes, date: str | None = None) -> RtkFixes:
         )
     quality = [GGA_QUALITY[int(c)].value for c in np.unique(codes)]
     qmap = dict(zip(np.unique(codes).tolist(), quality, strict=True))
-    data = pl.DataFrame(
+    return pl.DataFrame(
         {
             "utc_ns": utc,
             "latitude_deg": gga["latitude_deg"],
@@ -232,19 +261,6 @@ def read_nmea(path: Path, raw: bytes, date: str | None = None) -> RtkFixes:
             "text": gga["text"],
         },
         schema=FIXES_SCHEMA,
-    )
-    data = data.with_columns(_gst_sigmas(fields.get("GST"), tod_us)).sort(
-        "utc_ns", maintain_order=True
-    )
-    data = drop_repeated_epochs(path, data, report, "GGA fix")
-    report.epochs = data.height
-    return RtkFixes(
-        path=path,
-        format="nmea",
-        time_source=time_source,
-        height_ref="ellipsoid" if has_sep else "msl",
-        data=data,
-        report=report,
     )
 
 
@@ -308,10 +324,6 @@ def _tod_valid(col: pl.Expr) -> pl.Expr:
     ).fill_null(False)
 
 
-# Ranges of a position fix, checked at the reader: (column, low, high, unit).
-HEIGHT_RANGE_M = (-1000.0, 10000.0)  # ellipsoidal / MSL height of a ground robot, m
-
-
 def _range_checks() -> list[tuple[str, pl.Expr, str]]:
     """(what, true when good, expected) of a GGA fix: latitude/longitude fields
     (degrees, minutes < 60, hemisphere) and the height."""
@@ -363,32 +375,6 @@ def _check_ranges(path: Path, gga: pl.DataFrame) -> None:
             first = (int(gga["line"][i]), f"GGA {what} {value!s}, expected {expected}")
     if first is not None:
         raise InputFormatError(path, first[0], first[1])
-
-
-def drop_repeated_epochs(path: Path, data: pl.DataFrame, report: Any, what: str) -> pl.DataFrame:
-    """Duplicates, handled as the DOT CSV reader does: an epoch written twice with
-    identical values is dropped (counted in a warning); two different fixes for one
-    epoch are an error naming both lines. ``data`` is sorted by ``utc_ns``."""
-    values = ["utc_ns", "latitude_deg", "longitude_deg", "height_m", "quality_code", "satellites"]
-    same = data.select(pl.struct(values).is_first_distinct()).to_series().to_numpy()
-    n = int((~same).sum())
-    if n:
-        data = data.filter(pl.Series(same))
-        report.warnings.append(
-            f"dropped {n} repeated {what}(s) (the same epoch written twice with identical values)"
-        )
-    dup = data["utc_ns"].is_duplicated().to_numpy()
-    if dup.any():
-        i = int(np.flatnonzero(dup)[0])
-        j = int(np.flatnonzero(dup & (data["utc_ns"].to_numpy() == data["utc_ns"][i]))[1])
-        first, second = int(data["line"][i]), int(data["line"][j])
-        raise InputFormatError(
-            path,
-            max(first, second),
-            f"a second, different {what} for the epoch of line {min(first, second)}; "
-            "expected one fix per epoch",
-        )
-    return data
 
 
 def _rmc_dates(rmc: pl.DataFrame) -> pl.DataFrame:
@@ -471,138 +457,3 @@ def _days_for(gga: pl.DataFrame, dated: pl.DataFrame) -> npt.NDArray[np.int64]:
         dtod < -43200, 86400, 0
     )
     return midnight + shift
-
-
-def _fmt_coord(
-    value_deg: npt.NDArray[np.float64], deg_digits: int, pos: str, neg: str
-) -> tuple[npt.NDArray[np.str_], npt.NDArray[np.str_]]:
-    a = np.abs(value_deg)
-    deg = np.floor(a)
-    minutes = np.round((a - deg) * 60.0, 8)
-    carry = minutes >= 60.0
-    deg = deg + carry
-    minutes = np.where(carry, minutes - 60.0, minutes)
-    txt = np.char.add(
-        np.char.zfill(deg.astype(np.int64).astype(str), deg_digits),
-        np.char.zfill(np.char.mod("%.8f", minutes), 11),
-    )
-    hemi = np.where(value_deg < 0, neg, pos)
-    return txt, hemi
-
-
-def write_nmea(
-    path: Path,
-    utc_ns: npt.NDArray[np.int64],
-    latitude_deg: npt.NDArray[np.float64],
-    longitude_deg: npt.NDArray[np.float64],
-    height_m: npt.NDArray[np.float64],
-    gga_quality: npt.NDArray[np.int64],
-    satellites: npt.NDArray[np.int64],
-    hdop: float = 0.7,
-    talker: str = "GN",
-    geoid_sep_m: float = 0.0,
-    with_rmc: bool = True,
-) -> None:
-    """Write a GGA (+ RMC) NMEA log, one epoch per GGA, atomically.
-
-    Coordinates get 8 decimals of minutes (~0.02 mm), heights 4 decimals; time
-    of day hundredths, as a 10 Hz receiver prints it. ``height_m`` is above the
-    ellipsoid; GGA carries ``height_m - geoid_sep_m`` above MSL plus the separation.
-    """
-    t = np.asarray(utc_ns, dtype=np.int64)
-    secs = t // NS_PER_S
-    cs = (t % NS_PER_S) // 10_000_000  # hundredths
-    days = secs // 86400
-    sod = secs % 86400
-    hh, mm, ss = sod // 3600, (sod % 3600) // 60, sod % 60
-    tod = np.char.mod("%02d", hh)
-    tod = np.char.add(np.char.add(tod, np.char.mod("%02d", mm)), np.char.mod("%02d", ss))
-    tod = np.char.add(np.char.add(tod, "."), np.char.mod("%02d", cs))
-    lat, ns = _fmt_coord(np.asarray(latitude_deg, float), 2, "N", "S")
-    lon, ew = _fmt_coord(np.asarray(longitude_deg, float), 3, "E", "W")
-    alt = np.char.mod("%.4f", np.asarray(height_m, float) - geoid_sep_m)
-    q = np.asarray(gga_quality, dtype=np.int64)
-    sats = np.char.mod("%02d", np.asarray(satellites, dtype=np.int64))
-    frame = pl.DataFrame(
-        {
-            "tod": tod,
-            "lat": lat,
-            "ns": ns,
-            "lon": lon,
-            "ew": ew,
-            "q": q.astype(str),
-            "sats": sats,
-            "alt": alt,
-        }
-    )
-    gga = frame.select(
-        pl.concat_str(
-            [
-                pl.lit(f"{talker}GGA"),
-                "tod",
-                "lat",
-                "ns",
-                "lon",
-                "ew",
-                "q",
-                "sats",
-                pl.lit(f"{hdop:.1f}"),
-                "alt",
-                pl.lit("M"),
-                pl.lit(f"{geoid_sep_m:.4f}"),
-                pl.lit("M"),
-                pl.when(pl.col("q").is_in(["4", "5"])).then(pl.lit("1.0")).otherwise(pl.lit("")),
-                pl.when(pl.col("q").is_in(["4", "5"])).then(pl.lit("0001")).otherwise(pl.lit("")),
-            ],
-            separator=",",
-        ).alias("b")
-    )["b"]
-    sentences: list[pl.Series] = [gga]
-    if with_rmc:
-        ddmmyy = pl.Series(days.astype("datetime64[D]")).dt.strftime("%d%m%y").to_numpy()
-        status = np.where(q > 0, "A", "V")
-        mode = np.where(q == 4, "R", np.where(q == 5, "F", np.where(q > 0, "A", "N")))
-        rframe = pl.DataFrame(
-            {
-                "tod": tod,
-                "st": status,
-                "lat": lat,
-                "ns": ns,
-                "lon": lon,
-                "ew": ew,
-                "date": ddmmyy,
-                "mode": mode,
-            }
-        )
-        rmc = rframe.select(
-            pl.concat_str(
-                [
-                    pl.lit(f"{talker}RMC"),
-                    "tod",
-                    "st",
-                    "lat",
-                    "ns",
-                    "lon",
-                    "ew",
-                    pl.lit(""),
-                    pl.lit(""),
-                    "date",
-                    pl.lit(""),
-                    pl.lit(""),
-                    "mode",
-                ],
-                separator=",",
-            ).alias("b")
-        )["b"]
-        sentences.append(rmc)
-    # Interleave per epoch (GGA then RMC): sort the stacked sentences by (epoch, kind).
-    n = sentences[0].len()
-    bodies = pl.concat(
-        [pl.DataFrame({"b": s, "i": np.arange(n), "k": k}) for k, s in enumerate(sentences)]
-    ).sort(["i", "k"])["b"]
-    chk = nmea_checksums(bodies)
-    lines = pl.DataFrame({"b": bodies, "c": _HEX[chk]}).select(
-        pl.concat_str([pl.lit("$"), "b", pl.lit("*"), "c", pl.lit("\r\n")]).alias("s")
-    )["s"]
-    with atomic_output(Path(path)) as f:
-        f.write("".join(lines.to_list()).encode("ascii"))

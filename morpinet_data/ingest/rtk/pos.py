@@ -11,26 +11,22 @@ Q codes: 1 fix, 2 float, 3 sbas, 4 dgps, 5 single, 6 ppp.
 
 from __future__ import annotations
 
-import datetime as dt
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
-import numpy.typing as npt
 import polars as pl
 
-from morpinet_data.core.atomic import atomic_output
 from morpinet_data.core.timebase import (
     GPS_EPOCH_UTC_NS,
     NS_PER_S,
-    gps_minus_utc_s,
     gpst_ns_to_utc_ns,
-    utc_ns_to_gpst_ns,
 )
 from morpinet_data.errors import InputFormatError
-from morpinet_data.ingest.rtk import FIXES_SCHEMA, FixQuality, RtkFixes, RtkIngestReport
-from morpinet_data.ingest.rtk.nmea import HEIGHT_RANGE_M, drop_repeated_epochs
+from morpinet_data.ingest.rtk.checks import HEIGHT_RANGE_M, drop_repeated_epochs
+from morpinet_data.ingest.rtk.fixes import FIXES_SCHEMA, FixQuality, RtkFixes, RtkIngestReport
 
-__all__ = ["POS_QUALITY", "read_pos", "write_pos"]
+__all__ = ["POS_QUALITY", "read_pos"]
 
 POS_QUALITY: dict[int, FixQuality] = {
     1: FixQuality.FIXED,
@@ -42,6 +38,9 @@ POS_QUALITY: dict[int, FixQuality] = {
 }
 _WEEK_NS = 7 * 86400 * NS_PER_S
 
+# The time scale of a file's first column.
+PosTimeSystem = Literal["GPST", "UTC"]
+
 
 def read_pos(path: Path, raw: bytes) -> RtkFixes:
     """Parse an RTKLIB ``.pos`` file's bytes (see the module docstring).
@@ -52,30 +51,7 @@ def read_pos(path: Path, raw: bytes) -> RtkFixes:
     """
     path = Path(path)
     lines = raw.decode("ascii", errors="replace").replace("\r", "").split("\n")
-    header_idx = -1
-    for i, line in enumerate(lines):
-        if not line.startswith("%"):
-            if line.strip():
-                break
-            continue
-        if "(" in line and any(k in line for k in ("latitude", "x-ecef", "GPST", "UTC")):
-            header_idx = i
-    if header_idx < 0:
-        raise InputFormatError(path, None, "no RTKLIB column header ('%  GPST  latitude(deg) ...')")
-    titles = lines[header_idx].lstrip("%").split()
-    if "latitude(deg)" not in titles:
-        what = "ECEF x/y/z" if any(t.startswith("x-ecef") for t in titles) else "d/m/s or other"
-        raise InputFormatError(
-            path,
-            header_idx + 1,
-            f"position is {what}; expected latitude(deg) longitude(deg) height(m) (set RTKLIB "
-            "solution format to lat/lon/height in degrees)",
-        )
-    system = titles[0]
-    if system not in ("GPST", "UTC"):
-        raise InputFormatError(
-            path, header_idx + 1, f"time column {system!r}; expected GPST or UTC"
-        )
+    header_idx, titles, system = _column_header(path, lines)
     body_start = header_idx + 1
     series = pl.Series("text", lines[body_start:], dtype=pl.Utf8)
     df = pl.DataFrame(
@@ -89,56 +65,7 @@ def read_pos(path: Path, raw: bytes) -> RtkFixes:
     tok = df.with_columns(
         pl.col("text").str.strip_chars().str.replace_all(r"\s+", " ").str.split(" ").alias("t")
     )
-    # The first data line tells the time form: "yyyy/mm/dd hh:mm:ss.sss" or "week tow".
-    first = tok["t"][0].to_list()
-    calendar = "/" in first[0]
-    lat_col = titles.index("latitude(deg)") + 1  # the time title spans two tokens
-    need = lat_col + 5  # lat lon h Q ns
-    tok = _drop_cut_final_line(tok, need, raw, report)
-    short = tok.filter(pl.col("t").list.len() < need)
-    if short.height:
-        raise InputFormatError(
-            path, int(short["line"][0]), f"expected at least {need} columns ({' '.join(titles)})"
-        )
-    t = pl.col("t")
-    cols = tok.select(
-        "line",
-        "text",
-        t.list.get(0).alias("a"),
-        t.list.get(1).alias("b"),
-        t.list.get(lat_col).cast(pl.Float64, strict=False).alias("latitude_deg"),
-        t.list.get(lat_col + 1).cast(pl.Float64, strict=False).alias("longitude_deg"),
-        t.list.get(lat_col + 2).cast(pl.Float64, strict=False).alias("height_m"),
-        t.list.get(lat_col + 3).cast(pl.Int64, strict=False).alias("quality_code"),
-        t.list.get(lat_col + 4).cast(pl.Int64, strict=False).alias("satellites"),
-    )
-    if calendar:
-        # Years outside 1980..2200 are no GNSS date (and beyond 2262 overflow ns, which
-        # makes some polars versions panic): null here, reported by the range checks.
-        year = pl.col("a").str.slice(0, 4).cast(pl.Int32, strict=False)
-        date = pl.when(year.is_between(1980, 2200)).then(pl.col("a")).otherwise(None)
-        stamp = pl.concat_str([date, pl.col("b")], separator=" ").str.strptime(
-            pl.Datetime("ns"), "%Y/%m/%d %H:%M:%S%.f", strict=False
-        )
-        cols = cols.with_columns(stamp.dt.epoch("ns").alias("t_ns"))
-    else:
-        cols = cols.with_columns(
-            (
-                pl.col("a").cast(pl.Int64, strict=False) * _WEEK_NS
-                + (pl.col("b").cast(pl.Float64, strict=False) * 1e6).round().cast(pl.Int64) * 1000
-                + GPS_EPOCH_UTC_NS
-            ).alias("t_ns")
-        )
-    bad = cols.filter(pl.any_horizontal(pl.all().is_null()))
-    if bad.height:
-        row = bad.row(0, named=True)
-        names = {"t_ns": "date/time", "a": "date or week", "b": "time of day or of week"}
-        missing = [names.get(k, k) for k, v in row.items() if v is None]
-        raise InputFormatError(
-            path,
-            int(row["line"]),
-            f"unreadable field(s) {', '.join(missing)} in {row['text'].strip()!r}",
-        )
+    cols, tok, calendar = _solution_columns(path, tok, titles, raw, report)
     _check_ranges(path, cols, calendar)
     codes = cols["quality_code"].to_numpy()
     unknown = ~np.isin(codes, list(POS_QUALITY))
@@ -180,6 +107,98 @@ def read_pos(path: Path, raw: bytes) -> RtkFixes:
         height_ref="ellipsoid",
         data=data,
         report=report,
+    )
+
+
+def _column_header(path: Path, lines: list[str]) -> tuple[int, list[str], PosTimeSystem]:
+    """The 0-based index of the column header (the last ``%`` line naming the columns),
+    its titles and the time system; raise for a missing header or unsupported columns."""
+    header_idx = -1
+    for i, line in enumerate(lines):
+        if not line.startswith("%"):
+            if line.strip():
+                break
+            continue
+        if "(" in line and any(k in line for k in ("latitude", "x-ecef", "GPST", "UTC")):
+            header_idx = i
+    if header_idx < 0:
+        raise InputFormatError(path, None, "no RTKLIB column header ('%  GPST  latitude(deg) ...')")
+    titles = lines[header_idx].lstrip("%").split()
+    if "latitude(deg)" not in titles:
+        what = "ECEF x/y/z" if any(t.startswith("x-ecef") for t in titles) else "d/m/s or other"
+        raise InputFormatError(
+            path,
+            header_idx + 1,
+            f"position is {what}; expected latitude(deg) longitude(deg) height(m) (set RTKLIB "
+            "solution format to lat/lon/height in degrees)",
+        )
+    system = titles[0]
+    if system == "GPST":
+        return header_idx, titles, "GPST"
+    if system == "UTC":
+        return header_idx, titles, "UTC"
+    raise InputFormatError(path, header_idx + 1, f"time column {system!r}; expected GPST or UTC")
+
+
+def _solution_columns(
+    path: Path, tok: pl.DataFrame, titles: list[str], raw: bytes, report: RtkIngestReport
+) -> tuple[pl.DataFrame, pl.DataFrame, bool]:
+    """The solution lines' fields (``t_ns`` on the file's time scale, position, Q,
+    satellites), the tokens they came from, and whether the time form is calendar;
+    raise ``FILE:LINE`` at a short line or an unreadable field."""
+    # The first data line tells the time form: "yyyy/mm/dd hh:mm:ss.sss" or "week tow".
+    first = tok["t"][0].to_list()
+    calendar = "/" in first[0]
+    lat_col = titles.index("latitude(deg)") + 1  # the time title spans two tokens
+    need = lat_col + 5  # lat lon h Q ns
+    tok = _drop_cut_final_line(tok, need, raw, report)
+    short = tok.filter(pl.col("t").list.len() < need)
+    if short.height:
+        raise InputFormatError(
+            path, int(short["line"][0]), f"expected at least {need} columns ({' '.join(titles)})"
+        )
+    t = pl.col("t")
+    cols = tok.select(
+        "line",
+        "text",
+        t.list.get(0).alias("a"),
+        t.list.get(1).alias("b"),
+        t.list.get(lat_col).cast(pl.Float64, strict=False).alias("latitude_deg"),
+        t.list.get(lat_col + 1).cast(pl.Float64, strict=False).alias("longitude_deg"),
+        t.list.get(lat_col + 2).cast(pl.Float64, strict=False).alias("height_m"),
+        t.list.get(lat_col + 3).cast(pl.Int64, strict=False).alias("quality_code"),
+        t.list.get(lat_col + 4).cast(pl.Int64, strict=False).alias("satellites"),
+    )
+    cols = cols.with_columns(_time_ns(calendar).alias("t_ns"))
+    bad = cols.filter(pl.any_horizontal(pl.all().is_null()))
+    if bad.height:
+        row = bad.row(0, named=True)
+        names = {"t_ns": "date/time", "a": "date or week", "b": "time of day or of week"}
+        missing = [names.get(k, k) for k, v in row.items() if v is None]
+        raise InputFormatError(
+            path,
+            int(row["line"]),
+            f"unreadable field(s) {', '.join(missing)} in {row['text'].strip()!r}",
+        )
+    return cols, tok, calendar
+
+
+def _time_ns(calendar: bool) -> pl.Expr:
+    """ns on the file's time scale from the two time tokens ``a`` and ``b``: calendar
+    date and time, or GPS week and time of week."""
+    if calendar:
+        # Years outside 1980..2200 are no GNSS date (and beyond 2262 overflow ns, which
+        # makes some polars versions panic): null here, reported by the range checks.
+        year = pl.col("a").str.slice(0, 4).cast(pl.Int32, strict=False)
+        date = pl.when(year.is_between(1980, 2200)).then(pl.col("a")).otherwise(None)
+        stamp = pl.concat_str([date, pl.col("b")], separator=" ").str.strptime(
+            pl.Datetime("ns"), "%Y/%m/%d %H:%M:%S%.f", strict=False
+        )
+        return stamp.dt.epoch("ns")
+    return (
+        pl.col("a").cast(pl.Int64, strict=False) * _WEEK_NS
+        + (pl.col("b").cast(pl.Float64, strict=False) * 1e6).round().cast(pl.Int64) * 1000
+        + GPS_EPOCH_UTC_NS
     )
 
 
@@ -245,65 +264,3 @@ def _check_ranges(path: Path, cols: pl.DataFrame, calendar: bool) -> None:
             worst = (int(cols["line"][i]), f"{what} {cols[col][i]}, expected {expected}")
     if worst is not None:
         raise InputFormatError(path, worst[0], worst[1])
-
-
-def write_pos(
-    path: Path,
-    utc_ns: npt.NDArray[np.int64],
-    latitude_deg: npt.NDArray[np.float64],
-    longitude_deg: npt.NDArray[np.float64],
-    height_m: npt.NDArray[np.float64],
-    q: npt.NDArray[np.int64],
-    satellites: npt.NDArray[np.int64],
-    time_system: str = "GPST",
-    time_form: str = "calendar",
-) -> None:
-    """Write an RTKLIB-style ``.pos`` file atomically.
-
-    Args:
-        utc_ns: epoch times, UTC ns.
-        q: RTKLIB Q codes (1 fix ... 6 ppp).
-        time_system: ``"GPST"`` (UTC shifted by the leap seconds) or ``"UTC"``.
-        time_form: ``"calendar"`` or ``"week_tow"`` (GPST only).
-    """
-    if time_system not in ("GPST", "UTC"):
-        raise ValueError(f"time_system {time_system!r}: expected GPST or UTC")
-    if time_form == "week_tow" and time_system != "GPST":
-        raise ValueError("week/TOW form is GPS time: use time_system='GPST'")
-    t = np.asarray(utc_ns, dtype=np.int64)
-    if time_system == "GPST":
-        t = utc_ns_to_gpst_ns(t)
-    if time_form == "calendar":
-        ms = pl.Series((t // 1_000_000).astype("datetime64[ms]"))
-        # astype(str): older polars gives an object array, which np.char refuses
-        stamp = ms.dt.strftime("%Y/%m/%d %H:%M:%S%.3f").to_numpy().astype(str)
-        title = f"%  {time_system:<21s}"
-    else:
-        rel = t - GPS_EPOCH_UTC_NS
-        week = rel // _WEEK_NS
-        tow = (rel % _WEEK_NS) / NS_PER_S
-        stamp = np.char.add(
-            np.char.add(np.char.mod("%4d", week), "   "), np.char.mod("%10.3f", tow)
-        )
-        title = f"%  {'GPST':<21s}"
-    body = np.char.add(stamp, "   ")
-    body = np.char.add(body, np.char.mod("%14.9f", np.asarray(latitude_deg, float)))
-    body = np.char.add(body, " ")
-    body = np.char.add(body, np.char.mod("%14.9f", np.asarray(longitude_deg, float)))
-    body = np.char.add(body, " ")
-    body = np.char.add(body, np.char.mod("%10.4f", np.asarray(height_m, float)))
-    body = np.char.add(body, np.char.mod("%4d", np.asarray(q, np.int64)))
-    body = np.char.add(body, np.char.mod("%4d", np.asarray(satellites, np.int64)))
-    body = np.char.add(body, "   0.0100   0.0100   0.0200   0.0000   0.0000   0.0000   1.00    9.9")
-    first = dt.datetime.fromtimestamp(int(np.asarray(utc_ns)[0]) // NS_PER_S, tz=dt.UTC).date()
-    header = [
-        "% program   : morpinet-data write_pos",
-        f"% (lat/lon/height=WGS84/ellipsoidal,Q=1:fix,2:float,3:sbas,4:dgps,5:single,6:ppp,ns=# of satellites)"
-        f" GPST-UTC={gps_minus_utc_s(first)}s",
-        title
-        + "latitude(deg) longitude(deg)  height(m)   Q  ns   sdn(m)   sde(m)   sdu(m)  sdne(m)"
-        "  sdeu(m)  sdun(m) age(s)  ratio",
-    ]
-    text = "\n".join([*header, *body.tolist()]) + "\n"
-    with atomic_output(Path(path)) as f:
-        f.write(text.encode("ascii"))
