@@ -37,9 +37,10 @@ if str(REPO) not in sys.path:
 import numpy as np  # noqa: E402
 import polars as pl  # noqa: E402
 
-from morpinet_data.ingest.dot_csv import column_name, read_dot_csv, write_dot_csv  # noqa: E402
+from morpinet_data.ingest.dot_csv import column_name, read_dot_csv  # noqa: E402
 from morpinet_data.ingest.rtk import read_rtk_log  # noqa: E402
-from morpinet_data.ingest.rtk.nmea import write_nmea  # noqa: E402
+from morpinet_data.synth.dot_csv import write_dot_csv  # noqa: E402
+from morpinet_data.synth.nmea import write_nmea  # noqa: E402
 
 SIZES = (1, 4, 16)
 _GGA_CODE = {"fixed": 4, "float": 5, "dgps": 2, "single": 1, "none": 0}
@@ -135,7 +136,8 @@ def _stage(args: list[str]) -> dict[str, float]:
     from morpinet_data.dataset.pipeline import load_pipeline
     from morpinet_data.dataset.windows import build_dataset
     from morpinet_data.ingest.dot_csv import read_dot_csv as read_csv
-    from morpinet_data.mcap.contracts import read_raw, write_raw_mcap
+    from morpinet_data.mcap.raw import read_raw
+    from morpinet_data.scale.raw_ingest import write_raw_mcap
     from morpinet_data.sync.align import synchronize, write_sync_result
 
     base = peak_rss_mib()

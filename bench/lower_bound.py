@@ -2,7 +2,7 @@
 
 No MCAP and no JSON: each published trajectory's arrays are loaded with
 ``np.load`` and turned into the arrays the synced contract carries (gyro deg/s ->
-rad/s, the 100 ms epoch grid: :func:`morpinet_data.mcap.contracts.published_arrays`),
+rad/s, the 100 ms epoch grid: :func:`morpinet_data.dataset.handoff.published_arrays`),
 then windowed and written with the project's own windowing and Parquet settings,
 one file per recording (``OUT/windows/<slug>.parquet``). The rows are the
 project's rows (``tests/test_bench.py`` checks it); the time is what the build
@@ -29,6 +29,7 @@ if str(REPO) not in sys.path:
 import numpy as np  # noqa: E402
 
 from morpinet_data.core.atomic import atomic_output  # noqa: E402
+from morpinet_data.dataset.handoff import published_arrays  # noqa: E402
 from morpinet_data.dataset.pipeline import Pipeline, load_pipeline  # noqa: E402
 from morpinet_data.dataset.windows import (  # noqa: E402
     recording_windows,
@@ -36,7 +37,7 @@ from morpinet_data.dataset.windows import (  # noqa: E402
     write_windows_parquet,
 )
 from morpinet_data.ingest.published import load_published  # noqa: E402
-from morpinet_data.mcap.contracts import SyncedRecording, imu_sample_times_ns, published_arrays  # noqa: E402
+from morpinet_data.mcap.synced import SyncedRecording, imu_sample_times_ns  # noqa: E402
 
 
 def synced_from_npy(root: Path, name: str) -> SyncedRecording:

@@ -61,7 +61,7 @@ def _noop(_: int) -> dict[str, Any]:
 
 def _ingest_sync_cost(tmp: Path) -> dict[str, float]:
     """One raw recording (the sample: g, 2 IMUs, 175 s) through ingest + sync, in-process."""
-    from morpinet_data.mcap.contracts import read_raw
+    from morpinet_data.mcap.raw import read_raw
     from morpinet_data.scale.engine import Job, run_job
     from morpinet_data.scale.manifest import ManifestRecording, ingest_sync_stage
 

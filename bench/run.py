@@ -57,13 +57,11 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from morpinet_data import __version__  # noqa: E402
+from morpinet_data.dataset.handoff import write_published_mcap  # noqa: E402
 from morpinet_data.errors import MorpinetError  # noqa: E402
 from morpinet_data.ingest import list_trajectories, load_published, read_dot_csv, read_rtk_log  # noqa: E402
-from morpinet_data.mcap.contracts import (  # noqa: E402
-    read_raw,
-    write_published_mcap,
-    write_raw_mcap,
-)
+from morpinet_data.mcap.raw import read_raw  # noqa: E402
+from morpinet_data.scale.raw_ingest import write_raw_mcap  # noqa: E402
 
 
 def cpu_ticks() -> tuple[int, int] | None:
@@ -264,7 +262,7 @@ def bench_greis(sample: Path, tmp: Path) -> dict[str, float]:
 
     import numpy as np
 
-    from morpinet_data.ingest.rtk.greis import write_greis
+    from morpinet_data.synth.greis import write_greis
 
     nmea = tmp / "rtk_g.nmea"
     nmea.write_bytes(gzip.decompress((sample / "rtk_g.nmea.gz").read_bytes()))

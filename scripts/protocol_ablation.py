@@ -21,14 +21,9 @@ import numpy as np
 
 from morpinet_data.dataset.pipeline import load_pipeline
 from morpinet_data.dataset.windows import recording_windows, synced_mcap_path
-from morpinet_data.evaluation.evaluate import (
-    EvalConfig,
-    _raw_gyro_bias,
-    compared_errors,
-    predict_distances,
-    publisher_psi0,
-)
-from morpinet_data.mcap.contracts import read_synced
+from morpinet_data.evaluation.evaluate import EvalConfig, _raw_gyro_bias
+from morpinet_data.evaluation.protocols import compared_errors, predict_distances, publisher_psi0
+from morpinet_data.mcap.synced import read_synced
 from morpinet_data.model.dnet import load_state_dict_file
 from morpinet_data.nav.dead_reckoning import dead_reckon, position_errors
 from morpinet_data.nav.heading import (

@@ -17,9 +17,9 @@ import pyarrow.parquet as pq
 import pytest
 import yaml
 
+from morpinet_data.dataset.handoff import import_published_job
 from morpinet_data.dataset.pipeline import load_pipeline
 from morpinet_data.dataset.windows import build_dataset
-from morpinet_data.mcap.contracts import import_published_job
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 import lower_bound

@@ -20,32 +20,25 @@ import pytest
 from mcap.reader import make_reader
 
 from morpinet_data.core.schema_files import msg_bytes
+from morpinet_data.dataset.handoff import published_arrays, write_published_mcap
 from morpinet_data.errors import InputFormatError
-from morpinet_data.ingest.dot_csv import read_dot_csv, write_dot_csv
+from morpinet_data.ingest.dot_csv import read_dot_csv
 from morpinet_data.ingest.published import load_published
 from morpinet_data.ingest.rtk import read_rtk_log
 from morpinet_data.mcap.cdr import CDR_LE_HEADER, decode_flat, encode_flat, parse_flat_msg
-from morpinet_data.mcap.contracts import (
-    SCHEMA_SYNCED_IMU,
+from morpinet_data.mcap.contract import SCHEMA_SYNCED_IMU
+from morpinet_data.mcap.payloads import json_payloads
+from morpinet_data.mcap.raw import encode_export, encode_fixes, raw_imu_msg, read_raw
+from morpinet_data.mcap.reader import read_mcap, read_topic_frame
+from morpinet_data.mcap.synced import (
     SYNCED_IMU_CHANNELS,
-    _synced_channels,
-    encode_export,
-    encode_fixes,
-    published_arrays,
-    raw_imu_msg,
-    read_raw,
     read_synced,
     synced_imu_type,
-    write_encoded_raw_mcap,
-    write_published_mcap,
 )
-from morpinet_data.mcap.io import (
-    ChannelStream,
-    json_payloads,
-    read_mcap,
-    read_topic_frame,
-    write_mcap,
-)
+from morpinet_data.mcap.synced import synced_channels as _synced_channels
+from morpinet_data.mcap.writer import ChannelStream, write_mcap
+from morpinet_data.scale.raw_ingest import write_encoded_raw_mcap
+from morpinet_data.synth.dot_csv import write_dot_csv
 
 SAMPLE = Path(__file__).parent.parent / "data" / "sample"
 MIXED = """# every primitive, in an order that needs padding

@@ -118,7 +118,7 @@ def test_a_fleet_recording_is_its_base_shifted_rotated_and_remixed(data_root, tm
     import numpy as np
 
     from morpinet_data.ingest.published import load_published
-    from morpinet_data.mcap.contracts import read_synced
+    from morpinet_data.mcap.synced import read_synced
     from morpinet_data.synth.fleet import generate_fleet, plan_fleet
 
     specs = plan_fleet(data_root, 3, seed=5)
@@ -149,7 +149,7 @@ def test_ingest_sync_verb_on_the_local_engine(sample_dir, tmp_path, repo_root):
 
     import yaml
 
-    from morpinet_data.mcap.contracts import read_synced
+    from morpinet_data.mcap.synced import read_synced
 
     (tmp_path / "m").mkdir()
     manifest = tmp_path / "m" / "fleet.yaml"

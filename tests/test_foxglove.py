@@ -25,6 +25,7 @@ from mcap.reader import NonSeekingReader, make_reader
 from typer.testing import CliRunner
 
 from morpinet_data.cli.app import app
+from morpinet_data.dataset.handoff import write_published_mcap
 from morpinet_data.dataset.pipeline import load_pipeline
 from morpinet_data.evaluation.evaluate import EvalConfig, _recording
 from morpinet_data.evaluation.stream import dnet_predictor, navigate
@@ -32,15 +33,12 @@ from morpinet_data.ingest.dot_csv import read_dot_csv
 from morpinet_data.ingest.published import load_published
 from morpinet_data.ingest.rtk import read_rtk_log
 from morpinet_data.ingest.rtk.nmea import nmea_checksums
-from morpinet_data.ingest.rtk.pos import write_pos
-from morpinet_data.mcap.contracts import (
-    read_raw,
-    read_synced,
-    write_published_mcap,
-    write_raw_mcap,
-)
-from morpinet_data.mcap.io import read_mcap, read_topic_frame
+from morpinet_data.mcap.raw import read_raw
+from morpinet_data.mcap.reader import read_mcap, read_topic_frame
+from morpinet_data.mcap.synced import read_synced
 from morpinet_data.model.dnet import load_state_dict_file
+from morpinet_data.scale.raw_ingest import write_raw_mcap
+from morpinet_data.synth.pos import write_pos
 
 OFFICIAL = Path(__file__).parent / "foxglove_schemas"
 FIVE_MIN_NS = 300 * 10**9
@@ -363,9 +361,9 @@ def _batch_vs_stream(
     predict, used = dnet_predictor(MODEL, backend)
     res = navigate(synced_path, tmp / f"{name}_nav.mcap", predict, used, keep_positions=True)
     worst = 0.0
-    for imu_id, est in tracks["methods"].items():
-        assert np.array_equal(res.start_epoch[imu_id], tracks["windows"]["start_epoch"])
-        worst = max(worst, float(np.abs(res.positions_en_m[imu_id] - est["MoRPINet"]).max()))
+    for imu_id, est in tracks.methods.items():
+        assert np.array_equal(res.start_epoch[imu_id], tracks.windows.start_epoch)
+        worst = max(worst, float(np.abs(res.positions_en_m[imu_id] - est["MoRPINet"].en_m).max()))
     return worst, res
 
 
@@ -444,3 +442,66 @@ def test_navigate_cli(built, tmp_path, validators):
         lines[0],
     ), r.stderr
     assert not bad.exists() and not list(tmp_path.glob(".bad.mcap*"))
+
+
+def test_publisher_protocol_results_mcap_carries_each_track_at_its_own_times(
+    built, repo_root, tmp_path, validators
+):
+    """``evaluate --protocol publisher``: the publisher's MoRPI has one point per step (its
+    own times), the other methods one per test window; every message validates."""
+    from morpinet_data import api
+
+    out = tmp_path / "publisher"
+    res = api.evaluate(
+        repo_root / "pipelines" / "sample.yaml",
+        model_dir=repo_root / "models" / "paper",
+        build=built,
+        out=out,
+        protocol="publisher",
+    )
+    doc = json.loads((out / "metrics.json").read_text())
+    assert doc["config"]["protocol"] == "publisher"
+    assert sorted(p.name for p in out.iterdir()) == ["g.mcap", "g.png", "metrics.json", "report.md"]
+    assert res.report == out / "report.md"
+    seen = _validate_file(out / "g.mcap", validators)
+    assert seen["foxglove.PoseInFrame"] > 0
+    windows = read_topic_frame(out / "g.mcap", "/eval/4")
+    assert windows.height == 209
+    assert "morpinet_error_m" in windows.columns
+    assert "morpi_a_error_m" not in windows.columns  # no point of its track at a window end
+    row = doc["recordings"]["g_4"]
+    for mode in ("a", "g"):
+        steps = row[f"MoRPI-{mode.upper()}_steps"]["steps"]
+        with open(out / "g.mcap", "rb") as f:
+            times = [
+                m.log_time
+                for _, _, m in make_reader(f).iter_messages(topics=[f"/morpi_{mode}/4/pose"])
+            ]
+        assert len(times) == steps + 1  # the start point, then the end of each step
+        assert times == sorted(times) and len(set(times)) == len(times)
+    with open(out / "g.mcap", "rb") as f:
+        net = [m.log_time for _, _, m in make_reader(f).iter_messages(topics=["/morpinet/4/pose"])]
+    assert net == windows["log_time_ns"].to_list()
+
+
+def test_a_failed_evaluate_leaves_its_report_folder_as_it_was(tmp_path):
+    """The report folder's outputs are written as one set: a failure part-way leaves none."""
+    from morpinet_data.core.atomic import staged_outputs
+
+    out = tmp_path / "report"
+    out.mkdir()
+    (out / "metrics.json").write_text("{}")
+    with (
+        pytest.raises(ValueError, match="the results writer failed"),
+        staged_outputs(out, last=("metrics.json",)) as staging,
+    ):
+        (staging / "d.png").write_bytes(b"png")
+        (staging / "metrics.json").write_text('{"new": 1}')
+        raise ValueError("the results writer failed")
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.json"]
+    assert (out / "metrics.json").read_text() == "{}"
+    with staged_outputs(out, last=("metrics.json",)) as staging:
+        (staging / "d.png").write_bytes(b"png")
+        (staging / "metrics.json").write_text('{"new": 1}')
+    assert sorted(p.name for p in out.iterdir()) == ["d.png", "metrics.json"]
+    assert (out / "metrics.json").read_text() == '{"new": 1}'

@@ -12,16 +12,18 @@ import numpy as np
 import pytest
 import yaml
 
-from morpinet_data.dataset.handoff import handoff_path, read_handoff, synced_for_windows
+from morpinet_data.core.digest import sha256_file
+from morpinet_data.dataset.handoff import (
+    handoff_path,
+    import_published_job,
+    read_handoff,
+    synced_for_windows,
+    write_published_mcap,
+)
 from morpinet_data.dataset.pipeline import load_pipeline
 from morpinet_data.dataset.windows import build_dataset
 from morpinet_data.ingest.published import load_published
-from morpinet_data.mcap.contracts import (
-    import_published_job,
-    read_synced,
-    sha256_file,
-    write_published_mcap,
-)
+from morpinet_data.mcap.synced import read_synced
 
 NAMES = ("g", "f", "morpi_train/j", "h")
 

@@ -15,24 +15,16 @@ from mcap.reader import NonSeekingReader, make_reader
 from mcap.stream_reader import CRCValidationError
 from mcap_bytes import DATA_END, mcap_records, replaced_in_metadata
 
+from morpinet_data.core.schema_files import load_schema, schema_names
 from morpinet_data.errors import InputFormatError
 from morpinet_data.ingest.dot_csv import column_name, read_dot_csv
 from morpinet_data.ingest.rtk import read_rtk_log
 from morpinet_data.mcap.cdr import parse_flat_msg
-from morpinet_data.mcap.contracts import (
-    SCHEMA_DIR,
-    SCHEMA_NAMES,
-    load_schema,
-    schema_names,
-    write_raw_mcap,
-)
-from morpinet_data.mcap.io import (
-    ChannelStream,
-    json_payloads,
-    read_mcap,
-    read_topic_frame,
-    write_mcap,
-)
+from morpinet_data.mcap.contract import SCHEMA_DIR, SCHEMA_NAMES
+from morpinet_data.mcap.payloads import json_payloads
+from morpinet_data.mcap.reader import read_mcap, read_topic_frame
+from morpinet_data.mcap.writer import ChannelStream, write_mcap
+from morpinet_data.scale.raw_ingest import write_raw_mcap
 
 
 @pytest.fixture(scope="module")

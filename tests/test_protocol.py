@@ -13,17 +13,12 @@ import pytest
 import yaml
 from scipy.linalg import expm
 
+from morpinet_data.dataset.handoff import write_published_mcap
 from morpinet_data.dataset.pipeline import load_pipeline
 from morpinet_data.dataset.windows import build_dataset
-from morpinet_data.evaluation.evaluate import (
-    EvalConfig,
-    compared_errors,
-    evaluate,
-    publisher_psi0,
-    window_headings,
-)
+from morpinet_data.evaluation.evaluate import EvalConfig, evaluate
+from morpinet_data.evaluation.protocols import compared_errors, publisher_psi0, window_headings
 from morpinet_data.ingest.published import load_published
-from morpinet_data.mcap.contracts import write_published_mcap
 from morpinet_data.model.dnet import load_state_dict_file
 from morpinet_data.nav.morpi import strapdown_heading
 
@@ -76,7 +71,7 @@ def test_honest_protocol_gives_the_published_models_own_figure(honest):
     assert ov["MoRPINet"]["prmse_m"] == pytest.approx(2.06, abs=0.03)
     assert ov["dnet"]["windows"] == 3890
     # f straddles due west: the honest heading has no jump of ~2 pi between windows.
-    psi = tracks["f"]["dnet"]["2"]["heading_rad"]
+    psi = tracks["f"].dnet["2"].heading_rad
     assert np.abs(np.diff(psi)).max() < 1.0
 
 

@@ -19,10 +19,13 @@ import polars as pl
 import pytest
 
 from morpinet_data.core.frames import sensor_to_body
-from morpinet_data.ingest.dot_csv import DotExport, column_name, read_dot_csv, write_dot_csv
+from morpinet_data.ingest.dot_csv import DotExport, column_name, read_dot_csv
 from morpinet_data.ingest.rtk import read_rtk_log
-from morpinet_data.mcap.contracts import read_raw, read_synced, write_raw_mcap
+from morpinet_data.mcap.raw import read_raw
+from morpinet_data.mcap.synced import read_synced
+from morpinet_data.scale.raw_ingest import write_raw_mcap
 from morpinet_data.sync.align import SyncConfig, SyncError, synchronize, write_sync_result
+from morpinet_data.synth.dot_csv import write_dot_csv
 from morpinet_data.synth.simulate import RebuildConfig, rebuild_rtk_track
 
 T0 = RebuildConfig().t0_utc_ns

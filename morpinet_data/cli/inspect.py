@@ -14,7 +14,7 @@ from mcap.exceptions import McapError
 from mcap.reader import make_reader
 
 from morpinet_data.errors import InputFormatError, reads_file
-from morpinet_data.mcap.io import read_mcap
+from morpinet_data.mcap.reader import read_mcap
 
 __all__ = ["inspect_mcap"]
 

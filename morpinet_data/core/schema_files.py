@@ -1,7 +1,7 @@
 """The schemas shipped as package data: JSON Schemas (``morpinet_data/schemas/<name>.json``)
 and ROS 2 message definitions (``morpinet_data/schemas/<pkg>/msg/<Type>.msg``).
 
-Kept apart from :mod:`morpinet_data.mcap.contracts` so that validating a pipeline or a
+Kept apart from :mod:`morpinet_data.mcap.contract` so that validating a pipeline or a
 record (``plan``, ``records``) reads its schema without importing polars or mcap.
 """
 

@@ -37,24 +37,33 @@ import numpy as np
 import numpy.typing as npt
 
 from morpinet_data.core.atomic import atomic_output
-from morpinet_data.ingest.published import SAMPLES_PER_EPOCH, PublishedTrajectory
-from morpinet_data.mcap.contracts import (
-    PublishedArrays,
+from morpinet_data.core.digest import file_record, sha256_file
+from morpinet_data.core.rates import SAMPLES_PER_EPOCH
+from morpinet_data.ingest.published import PublishedTrajectory, load_published
+from morpinet_data.mcap.contract import MCAP_ZSTD_LEVEL, open_contract, recording_meta
+from morpinet_data.mcap.names import IMU_TOPIC_PREFIX, TOPIC_RTK_NED
+from morpinet_data.mcap.reader import McapContents
+from morpinet_data.mcap.synced import (
+    RTK_PERIOD_NS,
     SyncedRecording,
-    _open_contract,
     imu_sample_times_ns,
-    published_arrays,
-    sha256_file,
+    read_synced,
+    synced_channels,
 )
-from morpinet_data.mcap.io import IMU_TOPIC_PREFIX, TOPIC_RTK_NED, McapContents
+from morpinet_data.mcap.writer import write_mcap
 
 __all__ = [
     "FORMAT",
+    "PublishedArrays",
     "handoff_path",
+    "import_published_job",
+    "import_published_one",
+    "published_arrays",
     "read_handoff",
     "synced_for_windows",
     "write_handoff",
     "write_published_handoff",
+    "write_published_mcap",
 ]
 
 FORMAT = "morpinet-data synced hand-off 2"  # 2: the CRC covers the header too
@@ -141,14 +150,12 @@ def write_handoff(
         for piece in pieces:
             f.write(piece)
     # The MCAP was just written by this process: its data section needs no CRC pass.
-    contract = _open_contract(mcap, "synced", "a synced MCAP", check_data=False)
+    contract = open_contract(mcap, "synced", "a synced MCAP", check_data=False)
     return _synced_from(mcap, contract, arrays, quality)
 
 
 def synced_for_windows(mcap: Path) -> tuple[SyncedRecording, str]:
     """The synced recording of ``mcap`` and the MCAP's sha256, via its hand-off when valid."""
-    from morpinet_data.mcap.contracts import read_synced
-
     digest = sha256_file(mcap)  # the card lists it; the hand-off must name it
     return read_handoff(mcap, digest) or read_synced(mcap), digest
 
@@ -218,7 +225,7 @@ def read_handoff(mcap: Path, mcap_sha256: str) -> SyncedRecording | None:
         return None  # not a hand-off this reader can trust: read the MCAP instead
     # The MCAP's bytes are the ones its writer hashed (mcap_sha256): its data section
     # needs no CRC pass.
-    contract = _open_contract(mcap, "synced", "a synced MCAP", check_data=False)
+    contract = open_contract(mcap, "synced", "a synced MCAP", check_data=False)
     return _synced_from(mcap, contract, data, quality)
 
 
@@ -234,7 +241,7 @@ def _synced_from(
     quality: list[str],
 ) -> SyncedRecording | None:
     """The synced recording of hand-off arrays, or None unless they agree with the
-    MCAP's summary (``contract``: what ``_open_contract`` read of it)."""
+    MCAP's summary (``contract``: what ``open_contract`` read of it)."""
     contents, rec, imu_topics = contract
     if len(quality) != data["epoch_ns"].shape[0]:
         return None
@@ -264,3 +271,113 @@ def _synced_from(
         source_index={i: data[f"source_index.{i}"] for i in ids},
         metadata=contents.metadata,
     )
+
+
+# ---------------------------------------------------------------------------
+# The published import: the synced MCAP and its hand-off in one pass
+
+
+# Epoch times (ns) and, per IMU id, (packet_counter, (12 M, 6) body values) of a published import.
+PublishedArrays = tuple[
+    npt.NDArray[np.int64], dict[str, tuple[npt.NDArray[np.int64], npt.NDArray[np.float64]]]
+]
+
+
+def published_arrays(traj: PublishedTrajectory) -> PublishedArrays:
+    """Epoch times (ns) and, per IMU, (packet_counter, body values) of a published import.
+
+    Time base: 0 ns at the first epoch, 100 ms per epoch. Accel copied, gyro
+    deg/s -> rad/s; ``packet_counter`` is the row of the source ``.npy``. The values
+    are column-major (each channel contiguous), the layout of the messages' columns
+    and of the hand-off: neither copies them again.
+    """
+    epoch_ns = np.arange(traj.ned_m.shape[0], dtype=np.int64) * RTK_PERIOD_NS
+    imus = {
+        i: (np.arange(a.shape[0], dtype=np.int64), _body_values(a)) for i, a in traj.imu.items()
+    }
+    return epoch_ns, imus
+
+
+def _body_values(a: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """(N, 6) published accel (m/s^2) and gyro (deg/s) -> accel and gyro (rad/s), column-major."""
+    out = np.empty(a.shape, np.float64, order="F")
+    out[:, :3] = a[:, :3]
+    np.deg2rad(a[:, 3:], out=out[:, 3:])
+    return out
+
+
+def write_published_mcap(
+    out: Path,
+    traj: PublishedTrajectory,
+    arrays: PublishedArrays | None = None,
+    compress_threads: int | None = None,
+) -> str:
+    """Write one published trajectory in the synced contract, atomically
+    (``compress_threads``: as :func:`~morpinet_data.mcap.writer.write_mcap`).
+
+    Time base: 0 ns at the first epoch, 100 ms per epoch. Accel is copied
+    unchanged, gyro converted deg/s -> rad/s (``np.deg2rad``), nothing else.
+    ``packet_counter`` is the row of the source ``.npy``. ``arrays``: what
+    :func:`published_arrays` gives for ``traj``, when the caller has it already.
+
+    Returns:
+        the written file's sha256 (hex).
+    """
+    epoch_ns, imus = arrays if arrays is not None else published_arrays(traj)
+    channels = synced_channels(imus, epoch_ns, traj.ned_m, "unknown")
+    meta = recording_meta(
+        traj.name.replace("/", "_"),
+        "synced",
+        list(traj.imu),
+        [file_record(p) for p in traj.files],
+        units={"accel": "m/s^2", "gyro": "rad/s", "ned": "m", "time": "ns"},
+        frames={"imu": "body: x forward, y right, z down", "rtk": "local NED (north, east, down)"},
+        time_base="published epochs: 0 ns at the first epoch, 100 ms per epoch, 12 IMU samples each",
+        ned_origin={
+            "kind": "first published epoch",
+            "epoch": 0,
+            "note": "the publisher's origin; its geodetic position was not published",
+        },
+        source="public MoRPINet dataset (published synced arrays)",
+        trajectory=traj.name,
+    )
+    report = {
+        "published": json.dumps(
+            {
+                "epochs": int(traj.ned_m.shape[0]),
+                "imu_samples": {i: int(a.shape[0]) for i, a in traj.imu.items()},
+                "changes": "gyro deg/s -> rad/s; nothing else",
+            }
+        )
+    }
+    return write_mcap(
+        out,
+        channels,
+        [("recording", meta), ("ingest_report", report)],
+        compress_threads=compress_threads,
+        zstd_level=MCAP_ZSTD_LEVEL,
+    )
+
+
+def import_published_one(
+    root: Path, name: str, out: Path, compress_threads: int | None = None
+) -> tuple[str, SyncedRecording | None]:
+    """Import published trajectory ``name`` to the synced MCAP ``out`` and its hand-off
+    (``compress_threads``: as :func:`~morpinet_data.mcap.writer.write_mcap`).
+
+    Returns:
+        the MCAP's sha256 (hex), as its writer hashed it, and the synced recording
+        as ``windows`` reads it from the hand-off (from memory; see
+        :func:`write_handoff`).
+    """
+    traj = load_published(Path(root), name)
+    arrays = published_arrays(traj)
+    digest = write_published_mcap(Path(out), traj, arrays, compress_threads)
+    return digest, write_published_handoff(Path(out), traj, arrays, digest)
+
+
+def import_published_job(args: tuple[str, str, str], compress_threads: int | None = None) -> str:
+    """Worker entry point: (dataset root, trajectory, output path) -> import it."""
+    root, name, out = args
+    import_published_one(Path(root), name, Path(out), compress_threads)
+    return name

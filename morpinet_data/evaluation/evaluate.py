@@ -40,46 +40,61 @@ Per recording (``<traj>_<imu>``), per trajectory (mean over its IMUs) and overal
 
 from __future__ import annotations
 
-import json
 import time
-from dataclasses import asdict, replace
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
 
 from morpinet_data import __version__
+from morpinet_data.core.modes import EvalProtocol, GyroBiasSource, HeadingFilter
 from morpinet_data.dataset.pipeline import PROTOCOLS, EvalConfig, Pipeline, Recording
-from morpinet_data.dataset.windows import recording_windows, synced_mcap_path
+from morpinet_data.dataset.windows import RecordingWindows, recording_windows, synced_mcap_path
 from morpinet_data.errors import MorpinetError
-from morpinet_data.mcap.contracts import SyncedRecording, read_synced
+from morpinet_data.evaluation.protocols import (
+    compared_errors,
+    heading_series,
+    predict_distances,
+    protocol_of,
+    publisher_psi0,
+    static_block,
+    window_headings,
+)
+from morpinet_data.evaluation.tracks import (
+    DnetTrack,
+    FusedTrack,
+    RecordingTracks,
+    Track,
+    WindowGrid,
+)
+from morpinet_data.mcap.synced import SyncedRecording, read_synced
 from morpinet_data.nav.calibration import gyro_z_bias_rps
 from morpinet_data.nav.dead_reckoning import dead_reckon, position_errors
-from morpinet_data.nav.heading import (
-    HONEST_FUSION,
-    PUBLISHER_FUSION,
-    fusion_yaw_ccw,
-    madgwick_yaw_ccw,
-    window_mean,
-    wrap_pi,
-)
 from morpinet_data.nav.ins import ins_2d, ins_3d, static_bias
-from morpinet_data.nav.morpi import calibrate_gain, morpi_track, publisher_gain, publisher_morpi
+from morpinet_data.nav.morpi import (
+    MorpiMode,
+    calibrate_gain,
+    morpi_track,
+    publisher_gain,
+    publisher_morpi,
+    publisher_step_samples,
+)
+
+if TYPE_CHECKING:
+    import torch
 
 __all__ = [
+    "FUSED",
     "METHODS",
     "PAPER",
     "PROTOCOLS",
     "PROTOCOL_DIFFERENCES_M",
     "EvalConfig",
-    "compared_errors",
     "evaluate",
-    "heading_series",
-    "predict_distances",
-    "publisher_psi0",
     "training_gyro_bias",
-    "window_headings",
 ]
 
 Array = npt.NDArray[np.float64]
@@ -117,88 +132,6 @@ def _static_block(synced: SyncedRecording, seconds: float) -> slice | None:
     return static_block(synced.metadata, seconds)
 
 
-def static_block(metadata: dict[str, dict[str, str]], seconds: float) -> slice | None:
-    """:func:`_static_block` from a synced MCAP's metadata records alone (for streaming)."""
-    report = metadata.get("sync_report")
-    if not report:
-        return None
-    spans = json.loads(report.get("spans", "[]"))
-    static = [s for s in spans if s["kind"] == "static"]
-    if not static:
-        return None
-    end = 12 * static[0]["end_epoch"]
-    start = max(12 * static[0]["start_epoch"], end - round(seconds * 120))
-    return slice(start, end) if end - start >= 120 else None
-
-
-def heading_series(imu: Array, cfg: EvalConfig, settle_from_start: bool) -> Array:
-    """Filter yaw (rad, counter-clockwise, unwrapped) after each sample of ``imu`` (N, 6)."""
-    if cfg.heading == "madgwick":
-        return madgwick_yaw_ccw(imu[:, :3], imu[:, 3:], cfg.rate_hz, cfg.level_samples)
-    return fusion_yaw_ccw(
-        imu[:, :3],
-        imu[:, 3:],
-        cfg.rate_hz,
-        None if settle_from_start else cfg.level_samples,
-        PUBLISHER_FUSION if cfg.protocol == "publisher" else HONEST_FUSION,
-    )
-
-
-def publisher_psi0(d_north_m: float, d_east_m: float) -> float:
-    """The publisher's initial heading: atan2(dN, dE) rounded to 4 decimals, in [0, 2pi) rad."""
-    psi = round(float(np.arctan2(d_north_m, d_east_m)), 4)
-    return psi + 2 * np.pi if psi < 0 else psi
-
-
-def window_headings(
-    yaw: Array,
-    start_samples: npt.NDArray[np.int64],
-    psi0_rad: float,
-    cfg: EvalConfig,
-    samples: int,
-    stride_samples: int,
-) -> Array:
-    """Heading (rad, from East toward North) of each window, for dead reckoning.
-
-    ``yaw`` is :func:`heading_series`; ``psi0_rad`` the GT heading of the first
-    window (``publisher``: :func:`publisher_psi0`). See the module docstring for
-    the two protocols.
-    """
-    s0 = int(start_samples[0])
-    if cfg.protocol == "publisher":
-        ref = float(yaw[s0 - 1]) if s0 > 0 else 0.0  # the attitude before the first sample
-        psi = window_mean(wrap_pi(yaw - ref + psi0_rad), start_samples, samples, 1, stride_samples)
-        psi[0] = psi0_rad
-        return psi
-    rel = yaw - yaw[s0]
-    return psi0_rad + window_mean(
-        rel, start_samples, samples, cfg.lookahead_windows, stride_samples
-    )
-
-
-def predict_distances(model: Any, imu: Array, start_epoch: npt.NDArray[np.int64]) -> Array:
-    """D-Net distance (m) of each window starting at RTK epoch ``start_epoch`` (24 samples)."""
-    import torch
-
-    idx = (12 * start_epoch)[:, None] + np.arange(24)
-    x = torch.from_numpy(np.ascontiguousarray(imu.astype(np.float32)[idx].transpose(0, 2, 1)))
-    with torch.no_grad():
-        out: Array = model(x).squeeze(1).double().numpy()
-    return out
-
-
-def compared_errors(est_en_m: Array, gt_en_m: Array, protocol: str) -> Array:
-    """Horizontal position errors (m) that the protocol averages.
-
-    ``honest``: at every window end. ``publisher``: the start point (error 0) and
-    every window end but the last.
-    """
-    e = position_errors(est_en_m, gt_en_m)
-    if protocol == "publisher":
-        return np.concatenate([[0.0], e[:-1]])
-    return e
-
-
 def _raw_gyro_bias(pipe: Pipeline, rec: Recording, imu_id: str) -> Array | None:
     """The publisher's MoRPI gyro bias (rad/s, body): raw export rows 360-719, if present.
 
@@ -223,8 +156,191 @@ def _errors_row(e: Array) -> dict[str, float]:
     }
 
 
+@dataclass(frozen=True)
+class _Scope:
+    """One recording's test windows and what every method of it is compared on.
+
+    Attributes:
+        k: (n,) start epoch of each test window.
+        s0, end: the first window's first sample and the last window's end sample.
+        q: (n,) each window end as a sample index from ``s0``.
+        psi0: the initial heading (rad, from East toward North) of the protocol.
+        kept: the windows D-Net is scored on.
+        static: the static samples the INS bias comes from, if any.
+        stride: samples between window starts.
+    """
+
+    synced: SyncedRecording
+    windows: RecordingWindows
+    grid: WindowGrid
+    gt: Array
+    k: npt.NDArray[np.int64]
+    s0: int
+    end: int
+    q: npt.NDArray[np.int64]
+    psi0: float
+    kept: slice
+    static: slice | None
+    stride: int
+    protocol: EvalProtocol
+
+    def at_window_ends(self, en_m: Array, heading_rad: Array | None = None) -> Track:
+        """A track with one point per window end."""
+        return Track(self.grid.end_ns, en_m, heading_rad)
+
+
+def _scope(rec: Recording, synced: SyncedRecording, pipe: Pipeline, cfg: EvalConfig) -> _Scope:
+    w = recording_windows(synced, "test", pipe.windows, pipe.cleaning)
+    k = w.start_epoch
+    if k.size < 2:
+        raise MorpinetError(f"recording {rec.name}: fewer than 2 test windows")
+    protocol = protocol_of(cfg)
+    publisher = protocol is EvalProtocol.PUBLISHER
+    s0 = int(12 * k[0])
+    if publisher:
+        d0 = synced.ned_m[k[0] + 2] - synced.ned_m[k[0]]
+        psi0 = publisher_psi0(float(d0[0]), float(d0[1]))
+    else:
+        psi0 = float(w.heading_rad[0])
+    grid = WindowGrid(
+        start_epoch=k,
+        end_ns=synced.epoch_ns[k + 2],
+        start_ns=int(synced.epoch_ns[k[0]]),
+        origin_ned_m=synced.ned_m[k[0]],
+        gt_dist_m=w.dist_m,
+        gt_heading_rad=w.heading_rad,
+    )
+    return _Scope(
+        synced=synced,
+        windows=w,
+        grid=grid,
+        gt=(synced.ned_m[k + 2] - synced.ned_m[k[0]])[:, [1, 0]],  # East, North
+        k=k,
+        s0=s0,
+        end=int(12 * (k[-1] + 2)),
+        q=12 * (k + 2) - s0,
+        psi0=psi0,
+        kept=slice(0, k.size - 1) if publisher else slice(0, k.size),
+        static=_static_block(synced, cfg.ins_static_s),
+        stride=12 * pipe.windows.stride_for("test"),
+        protocol=protocol,
+    )
+
+
+@dataclass
+class _ImuResult:
+    """One IMU's metrics row (``metrics.json``), tracks and errors, filled method by method."""
+
+    row: dict[str, Any] = field(default_factory=dict)
+    tracks: dict[str, Track] = field(default_factory=dict)
+    errors: dict[str, Array] = field(default_factory=dict)
+    rates: dict[str, float] = field(default_factory=dict)
+
+
+def _ins(
+    sc: _Scope, imu: Array, bias: tuple[Array, Array] | None, cfg: EvalConfig, out: _ImuResult
+) -> None:
+    seg = imu[sc.s0 : sc.end + 1]
+    h0 = float(sc.windows.heading_rad[0])
+    ins = {
+        "INS-2D": ins_2d(seg, h0, cfg.rate_hz, bias)[sc.q],
+        "INS-3D": ins_3d(seg, h0, cfg.rate_hz, cfg.level_samples, bias)[sc.q],
+    }
+    for name, pos in ins.items():
+        out.tracks[name] = sc.at_window_ends(pos)
+        out.errors[name] = position_errors(pos, sc.gt)
+        out.rates[name] = cfg.rate_hz
+
+
+def _dnet(
+    sc: _Scope,
+    model: torch.nn.Module,
+    imu: Array,
+    yaw: Array,
+    pipe: Pipeline,
+    cfg: EvalConfig,
+    out: _ImuResult,
+) -> DnetTrack:
+    """MoRPINet: D-Net distances and the protocol's window headings, dead reckoned."""
+    psi = window_headings(yaw, 12 * sc.k, sc.psi0, cfg, pipe.windows.samples, sc.stride)
+    d_hat = predict_distances(model, imu, sc.k)
+    pos = dead_reckon(d_hat, psi)
+    out.tracks["MoRPINet"] = sc.at_window_ends(pos, psi)
+    out.errors["MoRPINet"] = compared_errors(pos, sc.gt, sc.protocol)
+    out.rates["MoRPINet"] = cfg.rate_hz / sc.stride
+    w = sc.windows
+    derr = (d_hat - w.dist_m)[sc.kept]
+    out.row["dnet"] = {
+        "drmse_m": float(np.sqrt(np.mean(derr**2))),
+        "dmae_m": float(np.mean(np.abs(derr))),
+        "accuracy_pct": float(100 * (1 - np.abs(derr).sum() / w.dist_m[sc.kept].sum())),
+        "windows": int(derr.size),
+    }
+    return DnetTrack(d_hat, psi)
+
+
+def _morpi(
+    sc: _Scope,
+    imu_id: str,
+    imu: Array,
+    yaw: Array,
+    mode: MorpiMode,
+    gain: float,
+    rec: Recording,
+    pipe: Pipeline,
+    cfg: EvalConfig,
+    out: _ImuResult,
+) -> None:
+    """MoRPI-A or -G under the protocol: the publisher's on the whole recording (one point
+    per step), else on the test span with the shared heading (one point per window end)."""
+    name = f"MoRPI-{mode}"
+    if sc.protocol is EvalProtocol.PUBLISHER:
+        raw_bias = _raw_gyro_bias(pipe, rec, imu_id)
+        pos, ref, steps, turns = publisher_morpi(
+            imu, sc.synced.ned_m, gain, mode, raw_bias, cfg.rate_hz
+        )
+        out.errors[name] = position_errors(pos, ref)
+        duration_s = imu.shape[0] / cfg.rate_hz
+        out.row[f"{name}_steps"] = {
+            "steps": steps,
+            "turns_over_45deg": turns,
+            "gyro_bias": "raw export rows 360-719" if raw_bias is not None else "none",
+        }
+        # About the first epoch, from the first peak: moved to the first window's start.
+        shift = (sc.synced.ned_m[0] - sc.synced.ned_m[sc.k[0]])[[1, 0]]
+        samples = publisher_step_samples(imu, mode)
+        out.tracks[name] = Track(sc.synced.imu_time_ns[imu_id][samples], pos + shift)
+    else:
+        pos, steps, turns = morpi_track(
+            imu[sc.s0 : sc.end],
+            sc.psi0 + (yaw - yaw[sc.s0])[sc.s0 : sc.end],
+            gain,
+            mode,
+            sc.q,
+        )
+        out.errors[name] = position_errors(pos, sc.gt)
+        duration_s = (sc.end - sc.s0) / cfg.rate_hz
+        out.row[f"{name}_steps"] = {"steps": steps, "turns_over_45deg": turns}
+        out.tracks[name] = sc.at_window_ends(pos)
+    out.rates[name] = steps / duration_s
+
+
+def _fused(sc: _Scope, dnet: dict[str, DnetTrack]) -> FusedTrack | None:
+    """Every IMU on the plate at once: the mean of their D-Net distances and headings."""
+    if len(dnet) < 2:
+        return None
+    pos = dead_reckon(
+        np.mean([d.dist_m for d in dnet.values()], axis=0),
+        np.mean([d.heading_rad for d in dnet.values()], axis=0),
+    )
+    e = compared_errors(pos, sc.gt, sc.protocol)
+    return FusedTrack(
+        prmse_m=float(np.sqrt(np.mean(e**2))), pmae_m=float(np.mean(e)), imus=len(dnet), path=pos
+    )
+
+
 def _recording(
-    model: Any,
+    model: torch.nn.Module,
     rec: Recording,
     synced: SyncedRecording,
     pipe: Pipeline,
@@ -233,117 +349,40 @@ def _recording(
     ins_only: bool = False,
     with_ins: bool = True,
     gyro_bias_rps: dict[str, float] | None = None,
-) -> tuple[dict[str, Any], dict[str, Any]]:
+) -> tuple[dict[str, Any], RecordingTracks]:
     """Metrics and tracks of every IMU of one recording (only the INS for straight lines)."""
-    w = recording_windows(synced, "test", pipe.windows, pipe.cleaning)
-    k = w.start_epoch
-    if k.size < 2:
-        raise MorpinetError(f"recording {rec.name}: fewer than 2 test windows")
-    publisher = cfg.protocol == "publisher"
-    s0 = int(12 * k[0])
-    end = int(12 * (k[-1] + 2))
-    gt = (synced.ned_m[k + 2] - synced.ned_m[k[0]])[:, [1, 0]]  # East, North
-    q = 12 * (k + 2) - s0
-    static = _static_block(synced, cfg.ins_static_s)
-    stride = 12 * pipe.windows.stride_for("test")
-    if publisher:
-        d0 = synced.ned_m[k[0] + 2] - synced.ned_m[k[0]]
-        psi0 = publisher_psi0(float(d0[0]), float(d0[1]))
-    else:
-        psi0 = float(w.heading_rad[0])
-    kept = slice(0, k.size - 1) if publisher else slice(0, k.size)  # windows D-Net is scored on
+    sc = _scope(rec, synced, pipe, cfg)
     metrics: dict[str, Any] = {}
-    tracks: dict[str, Any] = {"gt": gt, "methods": {}, "dnet": {}}
-    # Per-window arrays for the results MCAP (results_mcap.py) and the streaming check.
-    tracks["windows"] = {
-        "start_epoch": k,
-        "end_ns": synced.epoch_ns[k + 2],
-        "start_ns": int(synced.epoch_ns[k[0]]),
-        "origin_ned_m": synced.ned_m[k[0]],
-        "gt_dist_m": w.dist_m,
-        "gt_heading_rad": w.heading_rad,
-    }
-    fused: list[tuple[Array, Array]] = []
+    tracks = RecordingTracks(gt=sc.gt, windows=sc.grid)
     for imu_id, imu in synced.imu.items():
-        m: dict[str, Any] = {}
-        bias = static_bias(imu[static]) if static is not None else None
-        seg = imu[s0 : end + 1]
-        est: dict[str, Array] = {}
-        rates: dict[str, float] = {}
+        out = _ImuResult()
+        bias = static_bias(imu[sc.static]) if sc.static is not None else None
         if with_ins or ins_only:
-            h0 = float(w.heading_rad[0])
-            est["INS-2D"] = ins_2d(seg, h0, cfg.rate_hz, bias)[q]
-            est["INS-3D"] = ins_3d(seg, h0, cfg.rate_hz, cfg.level_samples, bias)[q]
-            rates = {"INS-2D": cfg.rate_hz, "INS-3D": cfg.rate_hz}
-        errors: dict[str, Array] = {n: position_errors(p, gt) for n, p in est.items()}
+            _ins(sc, imu, bias, cfg, out)
         if not ins_only:
             # MoRPINet and (honest) MoRPI share the heading.
             imu_h = imu
             if gyro_bias_rps and imu_id in gyro_bias_rps:
                 imu_h = imu.copy()
                 imu_h[:, 5] -= gyro_bias_rps[imu_id]
-            yaw = heading_series(imu_h, cfg, settle_from_start=static is not None)
-            psi = window_headings(yaw, 12 * k, psi0, cfg, pipe.windows.samples, stride)
-            d_hat = predict_distances(model, imu, k)
-            est["MoRPINet"] = dead_reckon(d_hat, psi)
-            errors["MoRPINet"] = compared_errors(est["MoRPINet"], gt, cfg.protocol)
-            tracks["dnet"][imu_id] = {"dist_m": d_hat, "heading_rad": psi}
-            fused.append((d_hat, psi))
-            rates["MoRPINet"] = cfg.rate_hz / stride
-            derr = (d_hat - w.dist_m)[kept]
-            m["dnet"] = {
-                "drmse_m": float(np.sqrt(np.mean(derr**2))),
-                "dmae_m": float(np.mean(np.abs(derr))),
-                "accuracy_pct": float(100 * (1 - np.abs(derr).sum() / w.dist_m[kept].sum())),
-                "windows": int(derr.size),
-            }
-            for mode in ("A", "G"):
-                if mode not in gains:
-                    continue
-                if publisher:
-                    raw_bias = _raw_gyro_bias(pipe, rec, imu_id)
-                    pos, ref, steps, turns = publisher_morpi(
-                        imu, synced.ned_m, gains[mode], mode, raw_bias, cfg.rate_hz
-                    )
-                    errors[f"MoRPI-{mode}"] = position_errors(pos, ref)
-                    duration_s = imu.shape[0] / cfg.rate_hz
-                    m[f"MoRPI-{mode}_steps"] = {
-                        "steps": steps,
-                        "turns_over_45deg": turns,
-                        "gyro_bias": "raw export rows 360-719" if raw_bias is not None else "none",
-                    }
-                else:
-                    pos, steps, turns = morpi_track(
-                        imu[s0:end], psi0 + (yaw - yaw[s0])[s0:end], gains[mode], mode, q
-                    )
-                    errors[f"MoRPI-{mode}"] = position_errors(pos, gt)
-                    duration_s = (end - s0) / cfg.rate_hz
-                    m[f"MoRPI-{mode}_steps"] = {"steps": steps, "turns_over_45deg": turns}
-                est[f"MoRPI-{mode}"] = pos
-                rates[f"MoRPI-{mode}"] = steps / duration_s
-        for name, e in errors.items():
-            m[name] = _errors_row(e)
-        m["update_rate_hz"] = rates
-        m["ins_bias"] = (
+            yaw = heading_series(imu_h, cfg, settle_from_start=sc.static is not None)
+            tracks.dnet[imu_id] = _dnet(sc, model, imu, yaw, pipe, cfg, out)
+            for mode in MorpiMode:
+                if mode in gains:
+                    _morpi(sc, imu_id, imu, yaw, mode, gains[mode], rec, pipe, cfg, out)
+        row = out.row
+        for name, e in out.errors.items():
+            row[name] = _errors_row(e)
+        row["update_rate_hz"] = out.rates
+        row["ins_bias"] = (
             f"static period (last {cfg.ins_static_s:.1f} s)"
             if bias is not None
             else "none (no static period)"
         )
-        metrics[f"{rec.slug}_{imu_id}"] = m
-        tracks["methods"][imu_id] = est
-    if len(fused) > 1:
-        # Every IMU on the plate at once: the mean of their D-Net distances and headings.
-        pos = dead_reckon(
-            np.mean([f[0] for f in fused], axis=0), np.mean([f[1] for f in fused], axis=0)
-        )
-        e = compared_errors(pos, gt, cfg.protocol)
-        tracks["fused"] = {
-            "prmse_m": float(np.sqrt(np.mean(e**2))),
-            "pmae_m": float(np.mean(e)),
-            "imus": len(fused),
-            "path": pos,
-        }
-    return metrics, tracks
+        metrics[f"{rec.slug}_{imu_id}"] = row
+        tracks.methods[imu_id] = out.tracks
+    fused = _fused(sc, tracks.dnet)
+    return metrics, replace(tracks, fused=fused) if fused is not None else tracks
 
 
 def _mean_over(rows: list[dict[str, Any]], method: str, key: str) -> float | None:
@@ -370,19 +409,19 @@ def _aggregate(per_rec: dict[str, dict[str, Any]], groups: dict[str, list[str]])
     return out
 
 
-def _gains(crop_data: list[tuple[Array, Array]], protocol: str) -> dict[str, float]:
-    gain_fn = publisher_gain if protocol == "publisher" else calibrate_gain
-    return {mode: gain_fn(crop_data, mode) for mode in ("A", "G")}
+def _gains(crop_data: list[tuple[Array, Array]], protocol: EvalProtocol) -> dict[str, float]:
+    gain_fn = publisher_gain if protocol is EvalProtocol.PUBLISHER else calibrate_gain
+    return {mode.value: gain_fn(crop_data, mode) for mode in MorpiMode}
 
 
 def _overall(
-    per_rec: dict[str, Any], groups: dict[str, list[str]], tracks: dict[str, Any]
+    per_rec: dict[str, Any], groups: dict[str, list[str]], tracks: dict[str, RecordingTracks]
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """(per trajectory, overall) means: over a trajectory's IMUs, then over trajectories."""
     by_traj = _aggregate(per_rec, groups)
     for t, tr in tracks.items():
-        if "fused" in tr:
-            by_traj[t][FUSED] = {k: v for k, v in tr["fused"].items() if k != "path"}
+        if tr.fused is not None:
+            by_traj[t][FUSED] = tr.fused.summary()
     overall: dict[str, Any] = {}
     for method in METHODS:
         vals = [by_traj[t][method]["prmse_m"] for t in by_traj if method in by_traj[t]]
@@ -410,10 +449,14 @@ def _overall(
 
 
 def _other_protocol(cfg: EvalConfig) -> EvalConfig:
-    if cfg.protocol == "publisher":
-        return replace(cfg, protocol="honest")
+    if protocol_of(cfg) is EvalProtocol.PUBLISHER:
+        return replace(cfg, protocol=EvalProtocol.HONEST)
     return replace(
-        cfg, protocol="publisher", heading="fusion", lookahead_windows=1, gyro_bias="none"
+        cfg,
+        protocol=EvalProtocol.PUBLISHER,
+        heading=HeadingFilter.FUSION,
+        lookahead_windows=1,
+        gyro_bias=GyroBiasSource.NONE,
     )
 
 
@@ -435,28 +478,15 @@ def training_gyro_bias(pipe: Pipeline, build: Path, cfg: EvalConfig) -> dict[str
     )
 
 
-def evaluate(
-    pipe: Pipeline,
-    build: Path,
-    model: Any,
-    model_info: dict[str, Any],
-    cfg: EvalConfig,
-    progress: Any = None,
-) -> tuple[dict[str, Any], dict[str, Any]]:
-    """Evaluate every method on ``pipe``'s test and ``ins`` recordings.
+def _morpi_gains(
+    pipe: Pipeline, build: Path, cfg: EvalConfig
+) -> tuple[dict[str, float], dict[str, float], str]:
+    """MoRPI gains under ``cfg``'s protocol and the other one, and where they come from.
 
-    Returns ``(metrics, tracks)``: the ``metrics.json`` document and the
-    per-recording paths for the plots. ``metrics["protocols"]`` also has the
-    overall MoRPINet and MoRPI figures under the other protocol (the two columns
-    of the report).
+    Calibrated on the ``morpi_gain`` crops where the pipeline has some, else
+    ``cfg.morpi_gain`` (both protocols).
     """
-    t0 = time.perf_counter()
-    tests = pipe.by_split("test")
-    straight = pipe.by_split("ins")
-    if not tests:
-        raise MorpinetError("no test recording to evaluate", path=pipe.path)
-    other = _other_protocol(cfg)
-    gyro_bias = training_gyro_bias(pipe, build, cfg) if cfg.gyro_bias == "training" else {}
+    protocol = protocol_of(cfg)
     gains = dict(cfg.morpi_gain)
     other_gains = dict(cfg.morpi_gain)
     crops = pipe.by_split("morpi_gain")
@@ -467,15 +497,63 @@ def evaluate(
             s = read_synced(synced_mcap_path(c, build))
             for a in s.imu.values():
                 data.append((a, s.ned_m))
-        gains, other_gains = _gains(data, cfg.protocol), _gains(data, other.protocol)
+        gains, other_gains = _gains(data, protocol), _gains(data, protocol.other())
         gain_source = "gain crops " + ", ".join(c.name for c in crops)
-        if cfg.protocol == "publisher":
+        if protocol is EvalProtocol.PUBLISHER:
             gain_source += " (the publisher's: mean of per-crop gains)"
+    return gains, other_gains, gain_source
+
+
+def _straight_lines(
+    pipe: Pipeline,
+    build: Path,
+    model: torch.nn.Module,
+    cfg: EvalConfig,
+    gains: dict[str, float],
+    progress: Callable[[str], None] | None,
+) -> tuple[dict[str, Any], dict[str, list[str]]]:
+    """INS-2D / INS-3D on the ``ins`` recordings: per-record metrics and record keys by recording."""
+    straight_rec: dict[str, Any] = {}
+    straight_groups: dict[str, list[str]] = {}
+    for rec in pipe.by_split("ins"):
+        synced = read_synced(synced_mcap_path(rec, build))
+        m, _ = _recording(model, rec, synced, pipe, cfg, gains, ins_only=True)
+        straight_rec.update({k: {mm: v[mm] for mm in ("INS-2D", "INS-3D")} for k, v in m.items()})
+        straight_groups[rec.name] = list(m)
+        if progress:
+            progress(rec.name)
+    return straight_rec, straight_groups
+
+
+def evaluate(
+    pipe: Pipeline,
+    build: Path,
+    model: torch.nn.Module,
+    model_info: dict[str, Any],
+    cfg: EvalConfig,
+    progress: Callable[[str], None] | None = None,
+) -> tuple[dict[str, Any], dict[str, RecordingTracks]]:
+    """Evaluate every method on ``pipe``'s test and ``ins`` recordings.
+
+    Returns ``(metrics, tracks)``: the ``metrics.json`` document and the
+    per-recording paths for the plots. ``metrics["protocols"]`` also has the
+    overall MoRPINet and MoRPI figures under the other protocol (the two columns
+    of the report).
+    """
+    t0 = time.perf_counter()
+    tests = pipe.by_split("test")
+    if not tests:
+        raise MorpinetError("no test recording to evaluate", path=pipe.path)
+    other = _other_protocol(cfg)
+    gyro_bias = (
+        training_gyro_bias(pipe, build, cfg) if cfg.gyro_bias is GyroBiasSource.TRAINING else {}
+    )
+    gains, other_gains, gain_source = _morpi_gains(pipe, build, cfg)
     per_rec: dict[str, Any] = {}
-    tracks: dict[str, Any] = {}
+    tracks: dict[str, RecordingTracks] = {}
     groups: dict[str, list[str]] = {}
     other_rec: dict[str, Any] = {}
-    other_tracks: dict[str, Any] = {}
+    other_tracks: dict[str, RecordingTracks] = {}
     for rec in tests:
         synced = read_synced(synced_mcap_path(rec, build))
         m, tr = _recording(model, rec, synced, pipe, cfg, gains, gyro_bias_rps=gyro_bias)
@@ -487,15 +565,7 @@ def evaluate(
         other_tracks[rec.name] = tr2
         if progress:
             progress(rec.name)
-    straight_rec: dict[str, Any] = {}
-    straight_groups: dict[str, list[str]] = {}
-    for rec in straight:
-        synced = read_synced(synced_mcap_path(rec, build))
-        m, _ = _recording(model, rec, synced, pipe, cfg, gains, ins_only=True)
-        straight_rec.update({k: {mm: v[mm] for mm in ("INS-2D", "INS-3D")} for k, v in m.items()})
-        straight_groups[rec.name] = list(m)
-        if progress:
-            progress(rec.name)
+    straight_rec, straight_groups = _straight_lines(pipe, build, model, cfg, gains, progress)
     by_traj, overall = _overall(per_rec, groups, tracks)
     _, other_overall = _overall(other_rec, groups, other_tracks)
     keep = ("MoRPINet", "MoRPI-A", "MoRPI-G", FUSED, "dnet")

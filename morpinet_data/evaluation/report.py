@@ -11,6 +11,8 @@ import numpy as np
 
 from morpinet_data.core.atomic import atomic_output
 from morpinet_data.evaluation.evaluate import FUSED, METHODS, PAPER, PROTOCOL_DIFFERENCES_M
+from morpinet_data.evaluation.tracks import RecordingTracks
+from morpinet_data.records import Metrics
 
 __all__ = ["plot_tracks", "write_report"]
 
@@ -31,13 +33,25 @@ def _improvement(ours: float, base: float | None) -> str:
     return "—" if not base else f"{100 * (base - ours) / base:.0f}%"
 
 
-def write_report(metrics: dict[str, Any], out: Path, plots: list[str]) -> None:
+def write_report(record: Metrics, out: Path, plots: list[str]) -> None:
     """Write ``report.md`` (paper-style tables, side by side with the paper) atomically."""
-    ov = metrics["overall"]
-    paper, pub = PAPER["paper"], PAPER["publisher_code"]
+    metrics: dict[str, Any] = {k: v for k, v in record.to_dict().items() if v is not None}
     lines = [f"# MoRPINet evaluation: pipeline `{metrics['pipeline']['name']}`", ""]
+    lines += _provenance(metrics)
+    lines += _summary(metrics)
+    lines += _per_trajectory(metrics)
+    lines += _ins_baselines(metrics)
+    first = next(iter(metrics["recordings"].values()))
+    lines += [f"- {k}: {v:.2f}" for k, v in first["update_rate_hz"].items()]
+    lines += ["", "## Trajectories", ""] + [f"![{p}]({p})" for p in plots] + [""]
+    with atomic_output(out) as f:
+        f.write("\n".join(lines).encode())
+
+
+def _provenance(metrics: dict[str, Any]) -> list[str]:
+    """Where every number comes from: model, dataset, pipeline, heading, gains, protocol."""
     model = metrics["model"]
-    lines += [
+    return [
         "Every number below is in `metrics.json` beside this file, traceable to:",
         "",
         f"- model: `{model.get('source', '?')}` (weights sha256 `{model.get('weights_sha256', '?')}`"
@@ -63,6 +77,14 @@ def write_report(metrics: dict[str, Any], out: Path, plots: list[str]) -> None:
         f"- protocol: **{metrics['config'].get('protocol', 'honest')}** (every table below; the "
         "summary also shows the other protocol)",
         "",
+    ]
+
+
+def _summary(metrics: dict[str, Any]) -> list[str]:
+    """The summary table (both protocols beside the paper's figures) and D-Net overall."""
+    ov = metrics["overall"]
+    paper, pub = PAPER["paper"], PAPER["publisher_code"]
+    lines = [
         "## Summary (test trajectories, mean over IMUs)",
         "",
         f"Test recordings: {', '.join(metrics['trajectories'])}. The paper's and the publisher's "
@@ -115,6 +137,12 @@ def write_report(metrics: dict[str, Any], out: Path, plots: list[str]) -> None:
         f"{d['accuracy_pct']:.1f}% (100 (1 - sum|error| / sum distance)).",
         "",
     ]
+    return lines
+
+
+def _per_trajectory(metrics: dict[str, Any]) -> list[str]:
+    """MoRPI vs MoRPINet and D-Net, one row per test trajectory."""
+    lines: list[str] = []
     lines += [
         "## MoRPI vs MoRPINet per trajectory (PRMSE / PMAE, m)",
         "",
@@ -139,6 +167,13 @@ def write_report(metrics: dict[str, Any], out: Path, plots: list[str]) -> None:
         lines.append(
             f"| {t} | {dn['drmse_m']:.4f} | {dn['dmae_m']:.4f} | {dn['accuracy_pct']:.1f} |"
         )
+    return lines
+
+
+def _ins_baselines(metrics: dict[str, Any]) -> list[str]:
+    """INS-2D / INS-3D on the straight-line and the periodic trajectories, and the update-rate heading."""
+    paper, pub = PAPER["paper"], PAPER["publisher_code"]
+    lines: list[str] = []
     lines += [
         "",
         "## INS baselines (PRMSE, m)",
@@ -162,26 +197,22 @@ def write_report(metrics: dict[str, Any], out: Path, plots: list[str]) -> None:
         "## Update rates (Hz)",
         "",
     ]
-    first = next(iter(metrics["recordings"].values()))
-    lines += [f"- {k}: {v:.2f}" for k, v in first["update_rate_hz"].items()]
-    lines += ["", "## Trajectories", ""] + [f"![{p}]({p})" for p in plots] + [""]
-    with atomic_output(out) as f:
-        f.write("\n".join(lines).encode())
+    return lines
 
 
-def plot_tracks(name: str, tracks: dict[str, Any], path: Path) -> None:
+def plot_tracks(name: str, tracks: RecordingTracks, path: Path) -> None:
     """GT and every method's East/North path (first IMU) for one test recording."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    gt = tracks["gt"]
-    imu_id = sorted(tracks["methods"], key=lambda s: (len(s), s))[0]
+    gt = tracks.gt
+    imu_id = sorted(tracks.methods, key=lambda s: (len(s), s))[0]
     fig, ax = plt.subplots(figsize=(7, 6), constrained_layout=True)
     ax.plot(gt[:, 0], gt[:, 1], "k-", lw=2, label="GT (RTK)")
-    for m, pos in tracks["methods"][imu_id].items():
-        ax.plot(pos[:, 0], pos[:, 1], lw=1.1, color=_COLORS.get(m), label=m)
+    for m, track in tracks.methods[imu_id].items():
+        ax.plot(track.en_m[:, 0], track.en_m[:, 1], lw=1.1, color=_COLORS.get(m), label=m)
     span = max(float(np.ptp(gt[:, 0])), float(np.ptp(gt[:, 1])), 1.0)
     cx, cy = float(gt[:, 0].mean()), float(gt[:, 1].mean())
     ax.set_xlim(cx - 0.8 * span, cx + 0.8 * span)

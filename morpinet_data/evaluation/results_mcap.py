@@ -22,7 +22,7 @@ for a published import). Topics (``<imu>`` is each IMU id; ``<m>`` each method:
 
 Positions: horizontal, ``ned`` frame about the recording's NED origin (``z`` = 0 for
 every track: the evaluation is 2D); all paths start at the first window's start.
-Written with the project's MCAP writer (:func:`morpinet_data.mcap.io.write_mcap`),
+Written with the project's MCAP writer (:func:`morpinet_data.mcap.writer.write_mcap`),
 JSON messages (the IMU stream: CDR) with their schemas embedded.
 """
 
@@ -38,7 +38,7 @@ import polars as pl
 
 from morpinet_data import __version__
 from morpinet_data.core.schema_files import load_schema
-from morpinet_data.mcap.contracts import SYNCED_IMU_CHANNELS, synced_imu_channel
+from morpinet_data.evaluation.tracks import RecordingTracks, WindowGrid
 from morpinet_data.mcap.foxglove import (
     frame_transform,
     pose_payloads,
@@ -47,27 +47,22 @@ from morpinet_data.mcap.foxglove import (
     timestamp,
     yaw_quaternion_ned,
 )
-from morpinet_data.mcap.io import (
-    IMU_TOPIC_PREFIX,
-    ChannelStream,
-    McapContents,
-    json_payloads,
-    read_mcap,
-    read_topic_frames,
-    write_mcap,
-)
+from morpinet_data.mcap.names import IMU_TOPIC_PREFIX, TOPIC_TF
+from morpinet_data.mcap.payloads import json_payloads
+from morpinet_data.mcap.reader import McapContents, read_mcap, read_topic_frames
+from morpinet_data.mcap.synced import SYNCED_IMU_CHANNELS, synced_imu_channel
+from morpinet_data.mcap.writer import ChannelStream, write_mcap
 
 __all__ = [
     "EVAL_WINDOW_SCHEMA",
     "METHOD_TOPICS",
-    "TOPIC_TF",
     "error_field",
+    "location_fixes",
     "pose_channels",
     "write_results_mcap",
 ]
 
 Array = npt.NDArray[np.float64]
-TOPIC_TF = "/tf"
 # Method name in metrics.json -> topic stem (message paths cannot hold '-').
 METHOD_TOPICS = {
     "MoRPINet": "morpinet",
@@ -120,7 +115,7 @@ def _travel_heading(en_m: Array) -> Array:
     return out
 
 
-def _location_fixes(
+def location_fixes(
     t_ns: npt.NDArray[np.int64],
     ned_m: Array,
     origin: dict[str, Any],
@@ -215,7 +210,7 @@ def pose_channels(
                 "foxglove.LocationFix",
                 _json_schema(load_schema("foxglove.LocationFix")),
                 np.asarray(t_ns, np.int64),
-                _location_fixes(np.asarray(t_ns), ned_abs, origin, stem, fix_sigma_m),
+                location_fixes(np.asarray(t_ns), ned_abs, origin, stem, fix_sigma_m),
                 {"origin": "recording.ned_origin (WGS84)", "altitude": "ellipsoidal, m"},
             )
         )
@@ -267,22 +262,78 @@ def _imu_channels(
     return out
 
 
+def _imu_eval_channel(imu_id: str, tracks: RecordingTracks) -> ChannelStream:
+    """``/eval/<imu>``: D-Net, heading and the error of every method with a point at each
+    window end (a track of its own times, as the publisher's MoRPI, has no window error)."""
+    win = tracks.windows
+    gt = tracks.gt
+    cols = _window_columns(win)
+    dn = tracks.dnet.get(imu_id)
+    if dn is not None:
+        _heading_columns(cols, win, dn.dist_m, dn.heading_rad)
+    for method, track in tracks.methods[imu_id].items():
+        if np.array_equal(track.t_ns, win.end_ns):
+            pos = track.en_m
+            cols[error_field(method)] = np.hypot(pos[:, 0] - gt[:, 0], pos[:, 1] - gt[:, 1])
+    return _eval_channel(f"/eval/{imu_id}", win.end_ns, cols)
+
+
+def _window_columns(win: WindowGrid) -> dict[str, npt.NDArray[np.float64] | npt.NDArray[np.int64]]:
+    return {
+        "window": np.arange(win.end_ns.size),
+        "start_epoch": np.asarray(win.start_epoch, np.int64),
+        "gt_distance_m": np.asarray(win.gt_dist_m, np.float64),
+        "gt_heading_rad": np.asarray(win.gt_heading_rad, np.float64),
+    }
+
+
+def _heading_columns(
+    cols: dict[str, npt.NDArray[np.float64] | npt.NDArray[np.int64]],
+    win: WindowGrid,
+    dist_m: Array,
+    heading_rad: Array,
+) -> None:
+    psi = np.asarray(heading_rad, np.float64)
+    cols["dnet_distance_m"] = np.asarray(dist_m, np.float64)
+    cols["distance_error_m"] = cols["dnet_distance_m"] - cols["gt_distance_m"]
+    cols["heading_rad"] = psi
+    cols["heading_error_rad"] = _wrap(psi - np.asarray(win.gt_heading_rad, np.float64))
+
+
+def _fused_channels(
+    tracks: RecordingTracks, o_ned: Array, origin: dict[str, object] | None
+) -> list[ChannelStream]:
+    """``/morpinet_fused/*`` and ``/eval/fused`` of the all-IMU track (none without one)."""
+    fused = tracks.fused
+    if fused is None:
+        return []
+    win = tracks.windows
+    pos = np.asarray(fused.path, np.float64)
+    psi = np.asarray(np.mean([d.heading_rad for d in tracks.dnet.values()], axis=0), np.float64)
+    out = pose_channels(FUSED_TOPIC, win.start_ns, win.end_ns, pos, psi, o_ned, origin)
+    cols = _window_columns(win)
+    _heading_columns(cols, win, np.mean([d.dist_m for d in tracks.dnet.values()], axis=0), psi)
+    cols["fused_error_m"] = np.hypot(pos[:, 0] - tracks.gt[:, 0], pos[:, 1] - tracks.gt[:, 1])
+    out.append(_eval_channel("/eval/fused", win.end_ns, cols))
+    return out
+
+
 def write_results_mcap(
-    out: Path, recording: str, tracks: dict[str, Any], synced_path: Path, pipeline: str
+    out: Path, recording: str, tracks: RecordingTracks, synced_path: Path, pipeline: str
 ) -> None:
     """Write one test recording's results MCAP atomically (see the module docstring).
 
     Args:
         out: the ``.mcap`` to create.
         recording: recording name.
-        tracks: the recording's entry of :func:`morpinet_data.evaluation.evaluate.evaluate`'s tracks.
+        tracks: the recording's tracks from :func:`morpinet_data.evaluation.evaluate.evaluate`;
+            each method's track is written with its own times.
         synced_path: the synced MCAP it was evaluated from (NED origin, IMU streams).
         pipeline: pipeline name (metadata).
     """
-    win = tracks["windows"]
-    t_end = np.asarray(win["end_ns"], np.int64)
-    t0 = int(win["start_ns"])
-    o_ned = np.asarray(win["origin_ned_m"], np.float64)
+    win = tracks.windows
+    t0 = win.start_ns
+    o_ned = np.asarray(win.origin_ned_m, np.float64)
     contents = read_mcap(synced_path)  # once: the NED origin here, the IMU channels below
     rec_meta = contents.metadata.get("recording", {})
     origin = json.loads(rec_meta.get("ned_origin", "null"))
@@ -296,48 +347,17 @@ def write_results_mcap(
             {"frames": "enu (x east, y north, z up) -> ned (x north, y east, z down)"},
         )
     ]
-    gt = np.asarray(tracks["gt"], np.float64)
-    channels += pose_channels("gt", t0, t_end, gt, win["gt_heading_rad"], o_ned, origin, 0.02)
-    n = t_end.size
-    base = {
-        "window": np.arange(n),
-        "start_epoch": np.asarray(win["start_epoch"], np.int64),
-        "gt_distance_m": np.asarray(win["gt_dist_m"], np.float64),
-        "gt_heading_rad": np.asarray(win["gt_heading_rad"], np.float64),
-    }
-    imu_ids = list(tracks["methods"])
+    gt = np.asarray(tracks.gt, np.float64)
+    channels += pose_channels("gt", t0, win.end_ns, gt, win.gt_heading_rad, o_ned, origin, 0.02)
+    imu_ids = list(tracks.methods)
     for imu_id in imu_ids:
-        est = tracks["methods"][imu_id]
-        dn = tracks.get("dnet", {}).get(imu_id)
-        cols: dict[str, npt.NDArray[Any]] = dict(base)
-        if dn is not None:
-            psi = np.asarray(dn["heading_rad"], np.float64)
-            cols["dnet_distance_m"] = np.asarray(dn["dist_m"], np.float64)
-            cols["distance_error_m"] = cols["dnet_distance_m"] - base["gt_distance_m"]
-            cols["heading_rad"] = psi
-            cols["heading_error_rad"] = _wrap(psi - np.asarray(win["gt_heading_rad"], np.float64))
-        for method, pos in est.items():
-            pos = np.asarray(pos, np.float64)
-            e = np.hypot(pos[:, 0] - gt[:, 0], pos[:, 1] - gt[:, 1])
-            cols[error_field(method)] = e
-            heading = dn["heading_rad"] if (method == "MoRPINet" and dn is not None) else None
+        for method, track in tracks.methods[imu_id].items():
             stem = f"{METHOD_TOPICS.get(method, method)}/{imu_id}"
-            channels += pose_channels(stem, t0, t_end, pos, heading, o_ned, origin)
-        channels.append(_eval_channel(f"/eval/{imu_id}", t_end, cols))
-    fused = tracks.get("fused")
-    if fused is not None:
-        pos = np.asarray(fused["path"], np.float64)
-        dists = [np.asarray(tracks["dnet"][i]["dist_m"]) for i in tracks["dnet"]]
-        heads = [np.asarray(tracks["dnet"][i]["heading_rad"]) for i in tracks["dnet"]]
-        psi = np.asarray(np.mean(heads, axis=0), np.float64)
-        channels += pose_channels(FUSED_TOPIC, t0, t_end, pos, psi, o_ned, origin)
-        cols = dict(base)
-        cols["dnet_distance_m"] = np.mean(dists, axis=0)
-        cols["distance_error_m"] = cols["dnet_distance_m"] - base["gt_distance_m"]
-        cols["heading_rad"] = psi
-        cols["heading_error_rad"] = _wrap(psi - np.asarray(win["gt_heading_rad"], np.float64))
-        cols["fused_error_m"] = np.hypot(pos[:, 0] - gt[:, 0], pos[:, 1] - gt[:, 1])
-        channels.append(_eval_channel("/eval/fused", t_end, cols))
+            channels += pose_channels(
+                stem, t0, track.t_ns, track.en_m, track.heading_rad, o_ned, origin
+            )
+        channels.append(_imu_eval_channel(imu_id, tracks))
+    channels += _fused_channels(tracks, o_ned, origin)
     channels += _imu_channels(synced_path, contents, imu_ids)
     meta = {
         "name": recording,

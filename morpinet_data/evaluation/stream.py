@@ -2,7 +2,7 @@
 
 Input: a synced MCAP, consumed message by message in log-time order (the official
 ``mcap`` reader, chunk by chunk) as the robot would receive it: ``/imu/<ID>``
-(``morpinet.SyncedImu``, body frame, m/s^2 and rad/s, 120 Hz) and ``/rtk/ned``
+(``morpinet_msgs/msg/SyncedImu``, body frame, m/s^2 and rad/s, 120 Hz) and ``/rtk/ned``
 (``morpinet.RtkNed``). Memory is bounded: per IMU a 24-sample window buffer, the
 filter state and the running position; nothing grows with the recording.
 
@@ -44,27 +44,26 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
 
-from morpinet_data.dataset.pipeline import WindowConfig
+from morpinet_data.core.atomic import atomic_output
+from morpinet_data.core.modes import HeadingFilter
+from morpinet_data.core.rates import SAMPLES_PER_EPOCH
+from morpinet_data.dataset.pipeline import EvalConfig, WindowConfig
 from morpinet_data.errors import InputFormatError, error_detail
-from morpinet_data.evaluation.evaluate import EvalConfig, predict_distances, static_block
-from morpinet_data.mcap.contracts import SYNCED_IMU_CHANNELS
+from morpinet_data.evaluation.protocols import predict_distances, static_block
 from morpinet_data.mcap.foxglove import (
     frame_transform,
     pose_in_frame,
     schema_bytes,
     yaw_quaternion_ned,
 )
-from morpinet_data.mcap.io import (
-    IMU_TOPIC_PREFIX,
-    TOPIC_RTK_NED,
-    atomic_output,
-    read_mcap,
-)
+from morpinet_data.mcap.names import IMU_TOPIC_PREFIX, TOPIC_RTK_NED
+from morpinet_data.mcap.reader import McapContents, read_mcap
+from morpinet_data.mcap.synced import SYNCED_IMU_CHANNELS
 from morpinet_data.nav.dead_reckoning import dead_reckon
 from morpinet_data.nav.heading import (
     HONEST_FUSION,
@@ -72,6 +71,9 @@ from morpinet_data.nav.heading import (
     fusion_ahrs,
     level_quaternion_ned,
 )
+
+if TYPE_CHECKING:
+    from mcap.writer import Writer
 
 __all__ = [
     "NAV_WINDOW_SCHEMA",
@@ -83,7 +85,6 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 Array = npt.NDArray[np.float64]
-SAMPLES_PER_EPOCH = 12
 NAV_WINDOW = "morpinet.NavWindow"
 OUTPUT_CHUNK_BYTES = 1 << 18
 _NUM = {"type": "number"}
@@ -116,7 +117,7 @@ class NavigateConfig:
     windows: WindowConfig = field(default_factory=WindowConfig)
 
     def __post_init__(self) -> None:
-        if self.eval.heading != "fusion":
+        if self.eval.heading is not HeadingFilter.FUSION:
             raise ValueError("the streaming navigator runs the Fusion AHRS (heading=fusion)")
         if self.eval.lookahead_windows != 0:
             raise ValueError("a streaming navigator is causal: lookahead_windows must be 0")
@@ -385,7 +386,7 @@ def _messages(path: Path, topics: set[str]) -> Iterator[tuple[str, int, dict[str
     from mcap.reader import make_reader
 
     from morpinet_data.mcap.cdr import FlatMessage
-    from morpinet_data.mcap.io import flat_type
+    from morpinet_data.mcap.reader import flat_type
 
     flat: dict[int, FlatMessage | None] = {}  # channel id -> its type (None: JSON)
     with open(path, "rb") as f:
@@ -410,6 +411,173 @@ def _messages(path: Path, topics: set[str]) -> Iterator[tuple[str, int, dict[str
             yield channel.topic, message.log_time, msg
 
 
+_NED_FIELDS = ("north_m", "east_m", "down_m", "epoch", "interpolated")
+
+
+def _synced_inputs(path: Path, contents: McapContents) -> tuple[list[str], dict[str, Any] | None]:
+    """The ``/imu/<ID>`` topics of a synced MCAP and its geodetic NED origin (None: unknown).
+
+    Raises:
+        InputFormatError: not a synced MCAP, or no IMU or ``/rtk/ned`` channel.
+    """
+    rec = contents.metadata.get("recording", {})
+    if rec.get("contract") != "synced":
+        raise InputFormatError(
+            path, None, f"not a synced MCAP (recording.contract={rec.get('contract')!r})"
+        )
+    imu_topics = sorted(t for t in contents.topics if t.startswith(IMU_TOPIC_PREFIX))
+    if not imu_topics or TOPIC_RTK_NED not in contents.topics:
+        raise InputFormatError(path, None, "needs /imu/<ID> and /rtk/ned channels")
+    origin = json.loads(rec.get("ned_origin", "null"))
+    has_geo = isinstance(origin, dict) and "latitude_deg" in origin
+    return imu_topics, origin if has_geo else None
+
+
+@dataclass
+class _Schedule:
+    """Which ``/rtk/ned`` epochs end a test window: the batch schedule, decided causally."""
+
+    spans: tuple[list[tuple[int, int]], list[tuple[int, int]]] | None  # (motion, rejected)
+    stride: int  # epochs between window starts
+    span: int  # epochs per window
+    ned: dict[int, Array] = field(default_factory=dict)  # the last span + 1 epochs' NED (m)
+    seg_start: int | None = None  # first epoch of the usable segment under way
+
+    def at_epoch(self, epoch: int, ned_m: Array, interpolated: bool) -> tuple[int, float] | None:
+        """Take epoch ``epoch``'s NED (m); (start epoch, GT heading rad) of the window it ends."""
+        self.ned[epoch] = ned_m
+        self.ned.pop(epoch - self.span - 1, None)
+        ok = not interpolated
+        if self.spans is not None:
+            motion, rejected = self.spans
+            ok = ok and any(a <= epoch < b for a, b in motion)
+            ok = ok and not any(a <= epoch < b for a, b in rejected)
+        if not ok:
+            self.seg_start = None
+            return None
+        if self.seg_start is None:
+            self.seg_start = epoch
+        k = epoch - self.span
+        if k < self.seg_start or (k - self.seg_start) % self.stride:
+            return None
+        d_gt = self.ned[k + self.span][:2] - self.ned[k][:2]
+        return k, float(np.mod(np.arctan2(d_gt[0], d_gt[1]), 2 * np.pi))
+
+
+class _Output:
+    """The results channels on the streaming writer: ``/tf`` and, per IMU, pose, fix, window."""
+
+    def __init__(self, w: Writer, ids: list[str], origin: dict[str, Any] | None) -> None:
+        from morpinet_data.core.schema_files import load_schema
+
+        fix_schema = json.dumps(load_schema("foxglove.LocationFix"), separators=(",", ":"))
+        sid = {
+            name: w.register_schema(name, "jsonschema", data)
+            for name, data in (
+                ("foxglove.FrameTransform", schema_bytes("foxglove.FrameTransform")),
+                ("foxglove.PoseInFrame", schema_bytes("foxglove.PoseInFrame")),
+                ("foxglove.LocationFix", fix_schema.encode()),
+                (NAV_WINDOW, json.dumps(NAV_WINDOW_SCHEMA, separators=(",", ":")).encode()),
+            )
+        }
+        self.w = w
+        self.origin = origin
+        self.tf = w.register_channel("/tf", "json", sid["foxglove.FrameTransform"])
+        self.pose = {
+            i: w.register_channel(
+                f"/morpinet/{i}/pose", "json", sid["foxglove.PoseInFrame"], {"frame": "ned"}
+            )
+            for i in ids
+        }
+        self.fix = (
+            {
+                i: w.register_channel(f"/morpinet/{i}/fix", "json", sid["foxglove.LocationFix"])
+                for i in ids
+            }
+            if origin is not None
+            else {}
+        )
+        self.win = {i: w.register_channel(f"/navigate/{i}", "json", sid[NAV_WINDOW]) for i in ids}
+
+    def add(self, channel: int, log_time: int, data: bytes) -> None:
+        """One message, published at its log time."""
+        self.w.add_message(channel, log_time, data, log_time)
+
+    def position(self, i: str, log_time: int, ned_m: Array, psi: float) -> None:
+        """IMU ``i``'s pose (and fix, with a geodetic origin) at NED ``ned_m`` (m), heading ``psi``."""
+        from morpinet_data.evaluation.results_mcap import location_fixes
+
+        q = yaw_quaternion_ned(np.array([psi]))[0]
+        self.add(self.pose[i], log_time, pose_in_frame(log_time, np.array([*ned_m[:2], 0.0]), q))
+        if self.origin is not None:
+            fix = location_fixes(
+                np.array([log_time]), ned_m[None], self.origin, f"morpinet/{i}", None
+            )
+            self.add(self.fix[i], log_time, fix[0])
+
+
+@dataclass
+class _Tally:
+    """What a run counts: messages, the filter's per-sample cost, window latencies, tracks."""
+
+    keep_positions: bool
+    messages: int = 0
+    samples: int = 0
+    sample_ns: int = 0
+    latency: LatencyHistogram = field(default_factory=LatencyHistogram)
+    positions: dict[str, list[Array]] = field(default_factory=dict)
+    starts: dict[str, list[int]] = field(default_factory=dict)
+
+
+def _check_fields(path: Path, topic: str, msg: dict[str, Any]) -> None:
+    """Raise InputFormatError naming the fields a message of ``topic`` lacks."""
+    missing = [
+        k for k in (_NED_FIELDS if topic == TOPIC_RTK_NED else SYNCED_IMU_CHANNELS) if k not in msg
+    ]
+    if missing:
+        raise InputFormatError(path, None, f"{topic}: message without {', '.join(missing)}")
+
+
+def _window_step(
+    path: Path,
+    i: str,
+    nav: _ImuNavigator,
+    due: tuple[int, float],
+    ned_start: Array,
+    log_time: int,
+    predict: Callable[[Array], float],
+    output: _Output,
+    tally: _Tally,
+) -> None:
+    """Navigate IMU ``i``'s window ``due`` = (start epoch, GT heading) and write its messages."""
+    k, gt_heading = due
+    t_one = time.perf_counter_ns()
+    try:
+        d, psi = nav.window(k, gt_heading, predict)
+    except ValueError as exc:
+        raise InputFormatError(path, None, f"/imu/{i}: {exc}") from None
+    east, north = float(nav.pos[0]), float(nav.pos[1])
+    if nav.origin_ned is None:
+        nav.origin_ned = ned_start.copy()
+    o = nav.origin_ned
+    output.position(i, log_time, np.array([north + o[0], east + o[1], o[2]]), psi)
+    lat_us = (time.perf_counter_ns() - t_one) / 1e3
+    body = {
+        "window": nav.windows - 1,
+        "start_epoch": k,
+        "distance_m": d,
+        "heading_rad": psi,
+        "east_m": east,
+        "north_m": north,
+        "latency_us": lat_us,
+    }
+    output.add(output.win[i], log_time, json.dumps(body).encode())
+    tally.latency.add(lat_us)
+    if tally.keep_positions:
+        tally.positions.setdefault(i, []).append(nav.pos.copy())
+        tally.starts.setdefault(i, []).append(k)
+
+
 def navigate(
     synced_path: Path,
     out: Path,
@@ -425,158 +593,57 @@ def navigate(
     """
     from mcap.writer import CompressionType, Writer
 
-    from morpinet_data.core.schema_files import load_schema
-    from morpinet_data.evaluation.results_mcap import _location_fixes
-
     cfg = cfg or NavigateConfig()
     t_start = time.perf_counter()
     synced_path = Path(synced_path)
     contents = read_mcap(synced_path)
-    rec = contents.metadata.get("recording", {})
-    if rec.get("contract") != "synced":
-        raise InputFormatError(
-            synced_path, None, f"not a synced MCAP (recording.contract={rec.get('contract')!r})"
-        )
-    imu_topics = sorted(t for t in contents.topics if t.startswith(IMU_TOPIC_PREFIX))
-    if not imu_topics or TOPIC_RTK_NED not in contents.topics:
-        raise InputFormatError(synced_path, None, "needs /imu/<ID> and /rtk/ned channels")
-    origin = json.loads(rec.get("ned_origin", "null"))
-    has_geo = isinstance(origin, dict) and "latitude_deg" in origin
+    imu_topics, origin = _synced_inputs(synced_path, contents)
     settle = static_block(contents.metadata, cfg.eval.ins_static_s) is not None
-    spans = _usable_spans(contents.metadata)
-    stride = cfg.windows.stride_for("test")
-    span = cfg.windows.epochs
+    schedule = _Schedule(
+        _usable_spans(contents.metadata), cfg.windows.stride_for("test"), cfg.windows.epochs
+    )
     ids = [t[len(IMU_TOPIC_PREFIX) :] for t in imu_topics]
     navs = {i: _ImuNavigator(cfg, settle) for i in ids}
-    fields = SYNCED_IMU_CHANNELS  # accel m/s^2 then gyro rad/s, body frame
-    ned_fields = ("north_m", "east_m", "down_m", "epoch", "interpolated")
-    latency = LatencyHistogram()
-    sample_ns = 0
-    samples = 0
-    positions: dict[str, list[Array]] = {i: [] for i in ids}
-    starts: dict[str, list[int]] = {i: [] for i in ids}
-    ned_hist: dict[int, Array] = {}  # the last span + 1 epochs' NED (for the GT heading at start)
-    seg_start: int | None = None
-    t0_ns: int | None = None
-    messages = 0
-    fix_schema = json.dumps(load_schema("foxglove.LocationFix"), separators=(",", ":")).encode()
+    tally = _Tally(keep_positions)
+    started = False
     with atomic_output(Path(out)) as f:
         # Chunks of 256 KiB: the writer's buffer (and so the output's memory) stays that size.
         w = Writer(f, compression=CompressionType.ZSTD, chunk_size=OUTPUT_CHUNK_BYTES)
         w.start(profile="", library="morpinet-data navigate")
-        sid = {
-            name: w.register_schema(name, "jsonschema", data)
-            for name, data in (
-                ("foxglove.FrameTransform", schema_bytes("foxglove.FrameTransform")),
-                ("foxglove.PoseInFrame", schema_bytes("foxglove.PoseInFrame")),
-                ("foxglove.LocationFix", fix_schema),
-                (NAV_WINDOW, json.dumps(NAV_WINDOW_SCHEMA, separators=(",", ":")).encode()),
-            )
-        }
-        tf = w.register_channel("/tf", "json", sid["foxglove.FrameTransform"])
-        ch_pose = {
-            i: w.register_channel(
-                f"/morpinet/{i}/pose", "json", sid["foxglove.PoseInFrame"], {"frame": "ned"}
-            )
-            for i in ids
-        }
-        ch_fix = (
-            {
-                i: w.register_channel(f"/morpinet/{i}/fix", "json", sid["foxglove.LocationFix"])
-                for i in ids
-            }
-            if has_geo
-            else {}
-        )
-        ch_win = {i: w.register_channel(f"/navigate/{i}", "json", sid[NAV_WINDOW]) for i in ids}
-        epoch = -1
+        output = _Output(w, ids, origin)
         for topic, log_time, msg in _messages(synced_path, {*imu_topics, TOPIC_RTK_NED}):
-            messages += 1
-            missing = [
-                k for k in (ned_fields if topic == TOPIC_RTK_NED else fields) if k not in msg
-            ]
-            if missing:
-                raise InputFormatError(
-                    synced_path, None, f"{topic}: message without {', '.join(missing)}"
-                )
+            tally.messages += 1
+            _check_fields(synced_path, topic, msg)
             if topic != TOPIC_RTK_NED:
                 a = time.perf_counter_ns()
-                v = np.array([msg[k] for k in fields], dtype=np.float64)
+                v = np.array([msg[k] for k in SYNCED_IMU_CHANNELS], dtype=np.float64)
                 navs[topic[len(IMU_TOPIC_PREFIX) :]].sample(v[:3], v[3:])
-                sample_ns += time.perf_counter_ns() - a
-                samples += 1
+                tally.sample_ns += time.perf_counter_ns() - a
+                tally.samples += 1
                 continue
             epoch = int(msg["epoch"])
-            if t0_ns is None:
-                t0_ns = log_time
-                w.add_message(tf, log_time, frame_transform(log_time), log_time)
+            if not started:
+                started = True
+                output.add(output.tf, log_time, frame_transform(log_time))
             ned = np.array([msg["north_m"], msg["east_m"], msg["down_m"]], dtype=np.float64)
-            ned_hist[epoch] = ned
-            ned_hist.pop(epoch - span - 1, None)
-            ok = not bool(msg["interpolated"])
-            if spans is not None:
-                motion, rejected = spans
-                ok = ok and any(a <= epoch < b for a, b in motion)
-                ok = ok and not any(a <= epoch < b for a, b in rejected)
-            if not ok:
-                seg_start = None
+            due = schedule.at_epoch(epoch, ned, bool(msg["interpolated"]))
+            if due is None:
                 continue
-            if seg_start is None:
-                seg_start = epoch
-            k = epoch - span
-            if k < seg_start or (k - seg_start) % stride:
-                continue
-            d_gt = ned_hist[k + span][:2] - ned_hist[k][:2]
-            gt_heading = float(np.mod(np.arctan2(d_gt[0], d_gt[1]), 2 * np.pi))
             for i in ids:
-                t_one = time.perf_counter_ns()
-                nav = navs[i]
-                try:
-                    d, psi = nav.window(k, gt_heading, predict)
-                except ValueError as exc:
-                    raise InputFormatError(synced_path, None, f"/imu/{i}: {exc}") from None
-                east, north = float(nav.pos[0]), float(nav.pos[1])
-                q = yaw_quaternion_ned(np.array([psi]))[0]
-                if nav.origin_ned is None:
-                    nav.origin_ned = ned_hist[k].copy()
-                o = nav.origin_ned
-                w.add_message(
-                    ch_pose[i],
-                    log_time,
-                    pose_in_frame(log_time, np.array([north + o[0], east + o[1], 0.0]), q),
-                    log_time,
+                ned_start = schedule.ned[due[0]]
+                _window_step(
+                    synced_path, i, navs[i], due, ned_start, log_time, predict, output, tally
                 )
-                if has_geo:
-                    abs_ned = np.array([[north + o[0], east + o[1], o[2]]])
-                    fix = _location_fixes(
-                        np.array([log_time]), abs_ned, origin, f"morpinet/{i}", None
-                    )[0]
-                    w.add_message(ch_fix[i], log_time, fix, log_time)
-                lat_us = (time.perf_counter_ns() - t_one) / 1e3
-                body = {
-                    "window": nav.windows - 1,
-                    "start_epoch": k,
-                    "distance_m": d,
-                    "heading_rad": psi,
-                    "east_m": east,
-                    "north_m": north,
-                    "latency_us": lat_us,
-                }
-                w.add_message(ch_win[i], log_time, json.dumps(body).encode(), log_time)
-                latency.add(lat_us)
-                if keep_positions:
-                    positions[i].append(nav.pos.copy())
-                    starts[i].append(k)
         w.finish()  # type: ignore[no-untyped-call]
     peak_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     return NavigateResult(
         windows={i: navs[i].windows for i in ids},
-        positions_en_m={i: np.array(positions[i]).reshape(-1, 2) for i in ids},
-        start_epoch={i: np.array(starts[i], dtype=np.int64) for i in ids},
-        latency=latency,
-        sample_us_mean=sample_ns / 1e3 / max(samples, 1),
+        positions_en_m={i: np.array(tally.positions.get(i, [])).reshape(-1, 2) for i in ids},
+        start_epoch={i: np.array(tally.starts.get(i, []), dtype=np.int64) for i in ids},
+        latency=tally.latency,
+        sample_us_mean=tally.sample_ns / 1e3 / max(tally.samples, 1),
         peak_rss_mb=peak_kb / 1024,
         backend=backend,
-        messages=messages,
+        messages=tally.messages,
         seconds=time.perf_counter() - t_start,
     )

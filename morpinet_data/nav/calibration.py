@@ -19,7 +19,7 @@ from collections.abc import Callable, Iterable
 import numpy as np
 import numpy.typing as npt
 
-from morpinet_data.mcap.contracts import SyncedRecording
+from morpinet_data.mcap.synced import SyncedRecording
 from morpinet_data.nav.heading import window_mean
 
 __all__ = ["gyro_z_bias_rps", "heading_drift_rps"]

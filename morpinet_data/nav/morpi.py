@@ -18,16 +18,34 @@ public description gives no more of its use, so it does not change the step.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from enum import StrEnum
 
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["MODES", "MorpiSteps", "calibrate_gain", "morpi_steps", "morpi_track"]
+__all__ = [
+    "MODES",
+    "MorpiMode",
+    "MorpiSteps",
+    "calibrate_gain",
+    "morpi_steps",
+    "morpi_track",
+    "publisher_step_samples",
+]
 
 Array = npt.NDArray[np.float64]
+
+
+class MorpiMode(StrEnum):
+    """The signal MoRPI detects steps in (``MoRPI-A``, ``MoRPI-G``)."""
+
+    ACCEL = "A"  # fy, m/s^2
+    GYRO = "G"  # gz, rad/s
+
+
 MODES: dict[str, dict[str, float]] = {
-    "A": {"distance": 100, "prominence": 0.9, "width": 65, "rel_height": 1.0},
-    "G": {"height": 0.25, "prominence": 0.3, "distance": 110, "rel_height": 0.5},
+    MorpiMode.ACCEL: {"distance": 100, "prominence": 0.9, "width": 65, "rel_height": 1.0},
+    MorpiMode.GYRO: {"height": 0.25, "prominence": 0.3, "distance": 110, "rel_height": 0.5},
 }
 TURN_THRESHOLD_RAD = np.deg2rad(45.0)
 
@@ -36,7 +54,7 @@ def _signal(imu: Array, mode: str) -> Array:
     """The detection signal: fy (m/s^2) for A, gz (rad/s) for G; imu is (N, 6) body frame."""
     if mode not in MODES:
         raise ValueError(f"MoRPI mode {mode!r}: expected A or G")
-    return np.asarray(imu[:, 1] if mode == "A" else imu[:, 5], dtype=np.float64)
+    return np.asarray(imu[:, 1] if mode == MorpiMode.ACCEL else imu[:, 5], dtype=np.float64)
 
 
 @dataclass(frozen=True)
@@ -132,6 +150,12 @@ def _publisher_bounds(sig: Array, mode: str) -> npt.NDArray[np.int64]:
 
     peaks, _ = find_peaks(sig, **MODES[mode])
     return np.concatenate([[0], peaks, [sig.size - 1]]).astype(np.int64)
+
+
+def publisher_step_samples(imu: Array, mode: str) -> npt.NDArray[np.int64]:
+    """The sample of each point of :func:`publisher_morpi`'s estimate (n + 1 of them): the
+    first peak for the start point, then the sample that ends each step."""
+    return _publisher_bounds(_signal(imu, mode), mode)[1:]
 
 
 def publisher_gain(crops: list[tuple[Array, Array]], mode: str) -> float:

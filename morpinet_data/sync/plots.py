@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from morpinet_data.core.atomic import atomic_output
-from morpinet_data.sync.align import SyncResult
+from morpinet_data.sync.config import SyncResult
 
 __all__ = ["plot_sync"]
 

@@ -104,8 +104,10 @@ def write_fleet_recording(args: tuple[FleetSpec, str], paths: Mapping[str, Path]
     """Write one fleet recording to ``paths["mcap"]`` (an engine :class:`Job` stage)."""
     from morpinet_data.ingest import load_published
     from morpinet_data.ingest.published import SAMPLES_PER_EPOCH
-    from morpinet_data.mcap.contracts import MCAP_ZSTD_LEVEL, _recording_meta, _synced_channels
-    from morpinet_data.mcap.io import write_mcap
+    from morpinet_data.mcap.contract import MCAP_ZSTD_LEVEL
+    from morpinet_data.mcap.contract import recording_meta as _recording_meta
+    from morpinet_data.mcap.synced import synced_channels as _synced_channels
+    from morpinet_data.mcap.writer import write_mcap
 
     spec, root = args
     traj = load_published(Path(root), spec.base)
