@@ -145,7 +145,16 @@ $(BUILD)/models/%/model.json: $(BUILD)/datasets/%/dataset.json $(BUILD)/pipeline
 	$(CLI) train pipelines/$*.yaml --build $(BUILD) --out $(@D)
 	$(CLI) export-onnx --model $(@D)
 
-train: $(BUILD)/models/$(PIPELINE)/model.json  ## train D-Net on PIPELINE (paper: about 15 min on 2 cores)
+train: $(BUILD)/models/$(PIPELINE)/model.json  ## train D-Net on PIPELINE (paper: about 20 min on 2 cores, pinned numerics)
+
+# seeds: PIPELINE's recipe over SEEDS seeds (the paper's 210, then 211, ...; or a list
+# 1,2,3), each trained and evaluated (honest) -> $(BUILD)/seeds/$(PIPELINE)/seed_spread.{json,md}
+# with mean ± std, min-max and the candidate (median validation L1). Resumes where it stopped.
+SEEDS ?= 5
+.PHONY: seeds
+seeds: | $(STAMP)  ## train and evaluate PIPELINE over SEEDS seeds (default 5) -> seed_spread.md
+	$(MAKE) --no-print-directory dataset PIPELINE=$(PIPELINE) BUILD=$(BUILD)
+	$(PY) scripts/seed_spread.py $(PIPELINE_FILE) --seeds $(SEEDS) --build $(BUILD) --data "$(DATA)"
 
 $(REPORT): $(DATASET_$(PIPELINE)) $(MODEL_DEP) $(PIPELINE_FILE) $(BUILD)/reports/$(PIPELINE)/evaluate.args | $(STAMP)
 	$(CLI) evaluate $(PIPELINE_FILE) $(EVAL_ARGS) --data "$(DATA)" --build $(BUILD) --out $(@D)

@@ -6,7 +6,14 @@
   ``epoch_one_part_s``: the same with ``batch_split=1`` (one backward per batch);
 * ``epoch_loaded_s``: the same while one other process keeps a core busy;
 * ``latency_us``: D-Net batch-1 inference, p50 / p99 over 2,000 calls, quiet and
-  under the same load.
+  under the same load;
+* ``numerics``: the cost of the pinned numerical path (``TrainConfig.numerics``, the
+  default; :mod:`morpinet_data.model.numerics`): seconds per epoch of the training loop
+  (no data loading) with ``pinned`` and with ``native``, each in a fresh process (the
+  pin is process-wide), the two alternated ``--repeat`` times (a shared machine's load
+  then falls on both), and the ratio of their medians.
+
+The figures above ``numerics`` run this process's default path: pinned.
 
 Threads: ``TrainConfig.threads`` intra-op threads (1 by default; ``--threads``
 measures another count), one thread per batch part (``TrainConfig.batch_split``, 2),
@@ -21,6 +28,7 @@ import argparse
 import json
 import os
 import platform
+import statistics
 import subprocess
 import sys
 import time
@@ -47,6 +55,48 @@ def _epoch(ds: Path, threads: int, repeat: int, batch_split: int | None = None) 
         train_dnet(ds, TrainConfig(epochs=1, threads=threads, **split))
         out.append(time.perf_counter() - t0)
     return out
+
+
+# One fresh process: ``epochs`` epochs with the given numerics; seconds per epoch of the loop.
+_NUMERICS_CHILD = """
+import json, sys
+from pathlib import Path
+from morpinet_data.model.train import TrainConfig, train_dnet
+epochs = int(sys.argv[3])
+r = train_dnet(Path(sys.argv[1]), TrainConfig(epochs=epochs, numerics=sys.argv[2]))
+print(json.dumps({"epoch_s": r.seconds / epochs, "numerics": r.numerics}))
+"""
+
+
+def _numerics_cost(ds: Path, repeat: int, epochs: int = 2) -> dict[str, object]:
+    """Pinned vs native seconds per epoch, alternated in fresh processes."""
+    from morpinet_data.model.numerics import PINNED_ENV
+
+    env = {k: v for k, v in os.environ.items() if k not in PINNED_ENV}  # the CPU's own
+    times: dict[str, list[float]] = {"native": [], "pinned": []}
+    paths: dict[str, object] = {}
+    for _ in range(repeat):
+        for mode in times:
+            r = subprocess.run(
+                [sys.executable, "-c", _NUMERICS_CHILD, str(ds), mode, str(epochs)],
+                env=env,
+                capture_output=True,
+                text=True,
+                check=True,
+            )
+            doc = json.loads(r.stdout.strip().splitlines()[-1])
+            times[mode].append(doc["epoch_s"])
+            paths[mode] = doc["numerics"]
+    med = {m: statistics.median(v) for m, v in times.items()}
+    return {
+        "epochs_per_run": epochs,
+        "epoch_pinned_s": times["pinned"],
+        "epoch_native_s": times["native"],
+        "median_pinned_s": med["pinned"],
+        "median_native_s": med["native"],
+        "pinned_over_native": med["pinned"] / med["native"],
+        "paths": paths,
+    }
 
 
 def _latency(threads: int, calls: int = 2000) -> dict[str, float]:
@@ -107,6 +157,7 @@ def measure(ds: Path, threads: int = 1, repeat: int = 3) -> dict[str, object]:
             os.sched_setaffinity(0, set(cpus))
             busy.kill()
             busy.wait()
+    res["numerics"] = _numerics_cost(ds, repeat)
     quiet, loaded = min(res["epoch_s"]), min(res["epoch_loaded_s"])  # type: ignore[type-var]
     res["loaded_over_quiet"] = loaded / quiet
     res["targets"] = {

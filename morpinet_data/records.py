@@ -236,6 +236,8 @@ class SplitCounts:
     rows_after: int
     covered_s_before: float
     covered_s_after: float
+    gt_interpolated_windows: int = 0
+    """Windows whose GT comes from GNSS positions interpolated onto the 10 Hz grid."""
 
 
 @dataclass(frozen=True)
@@ -295,11 +297,14 @@ class ModelCard(Record):
     """How ``evaluate`` runs this model unless told otherwise (e.g. ``gyro_bias``)."""
     engine: JSONObject | None = None
     """How it was trained when not in this process (Ray Train: kind, workers, backend)."""
+    numerics: JSONObject | None = None
+    """The numerical path it was trained on (pinned or native, the kernels in force, the
+    CPU model: :class:`morpinet_data.model.numerics.NumericsState`)."""
 
     def to_dict(self) -> JSONObject:
-        """The document; ``evaluation`` and ``engine`` only when set."""
+        """The document; ``evaluation``, ``engine`` and ``numerics`` only when set."""
         doc = super().to_dict()
-        for key in ("evaluation", "engine"):
+        for key in ("evaluation", "engine", "numerics"):
             if doc.get(key) is None:
                 doc.pop(key, None)
         return doc

@@ -17,12 +17,12 @@ import pytest
 import torch
 import yaml
 
+from morpinet_data.dataset.handoff import write_published_mcap
 from morpinet_data.dataset.pipeline import load_pipeline
 from morpinet_data.dataset.windows import build_dataset
 from morpinet_data.errors import MorpinetError
 from morpinet_data.evaluation.evaluate import EvalConfig, evaluate
 from morpinet_data.ingest.published import load_published
-from morpinet_data.mcap.contracts import write_published_mcap
 from morpinet_data.model.dnet import load_state_dict_file
 from morpinet_data.model.train import TrainConfig, save_model, train_dnet
 from morpinet_data.records import Checkpoint, ModelCard, validate_document
@@ -72,6 +72,10 @@ def test_training_is_deterministic_and_learns(small, tmp_path):
     assert a.windows["val"] > 0 and a.windows["train"] > 0
     meta = save_model(a, cfg, ds, tmp_path / "m")
     assert meta.dataset["dataset_json_sha256"] and len(meta.curve) == 3
+    # The default numerical path, recorded (tests/model/test_reproducible.py: its bits).
+    assert meta.hyper_parameters["numerics"] == "pinned"
+    assert meta.numerics is not None and meta.numerics["mode"] == "pinned"
+    assert meta.numerics["aten_cpu_capability"] == "DEFAULT"
     assert (tmp_path / "m" / "curve.png").exists()
     assert ModelCard.read(tmp_path / "m" / "model.json") == meta
     rows = (tmp_path / "m" / "curve.csv").read_text().splitlines()
@@ -110,7 +114,7 @@ def test_evaluate_every_method_with_the_published_weights(small, data_root):
     assert 0 < fused["pmae_m"] <= fused["prmse_m"]
     assert set(metrics["trajectories"]["d"]["MoRPINet-fused"]) >= {"prmse_m", "pmae_m", "imus"}
     assert metrics["morpi_gain"]["source"].startswith("gain crops")
-    assert tracks["d"]["gt"].shape[1] == 2
+    assert tracks["d"].gt.shape[1] == 2
     json.dumps(metrics)  # JSON-ready
     causal = evaluate(pipe, build, model, {}, EvalConfig(lookahead_windows=0, heading="madgwick"))[
         0

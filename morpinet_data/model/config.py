@@ -33,9 +33,15 @@ class TrainConfig:
     # Each batch in this many fixed parts, their gradients on parallel threads (1 part:
     # one backward over the whole batch); part of the result, like the seed.
     batch_split: int = 2
+    # "pinned": one numerical path on every x86-64 CPU (morpinet_data.model.numerics),
+    # so the weights depend on the settings, not on the CPU model; "native": torch's
+    # kernels for this CPU (faster; the weights differ between CPU models).
+    numerics: str = "pinned"
 
     def __post_init__(self) -> None:
         problems = []
+        if self.numerics not in ("pinned", "native"):
+            problems.append(f"numerics {self.numerics!r}: expected pinned or native")
         if self.lr <= 0 or self.batch_size < 1 or self.epochs < 1:
             problems.append("lr, batch_size and epochs must be positive")
         if not 1 <= self.batch_split <= self.batch_size:

@@ -23,6 +23,7 @@ weights.
 
 from __future__ import annotations
 
+import logging
 import struct
 from pathlib import Path
 from typing import Any
@@ -36,6 +37,8 @@ from torch.nn import functional
 from morpinet_data.errors import InputFormatError, error_detail, reads_file
 
 __all__ = ["DNet", "dropout_mask", "dropout_noise", "load_state_dict_file", "mask_from_noise"]
+
+log = logging.getLogger(__name__)
 
 
 def dropout_noise(rng: np.random.Generator, shape: tuple[int, ...], p: float) -> npt.NDArray[Any]:
@@ -175,12 +178,24 @@ class DNet(nn.Module):
 
 
 @reads_file("torch state_dict (D-Net weights)")
-def load_state_dict_file(path: Path) -> DNet:
+def load_state_dict_file(path: Path, numerics: str = "pinned") -> DNet:
     """A :class:`DNet` with the weights of a bare state_dict file (e.g. the published one).
+
+    ``numerics``: ``pinned`` (default) runs this process's inference on the pinned
+    kernels (:func:`morpinet_data.model.numerics.pin_kernels`: the same distances on every
+    x86-64 CPU) where torch here has not yet fixed others, else logs a warning and runs
+    torch's; ``native``: torch's kernels for this CPU.
 
     Raises:
         InputFormatError: unreadable file, or keys/shapes that are not D-Net's.
     """
+    if numerics == "pinned":
+        from morpinet_data.model.numerics import NumericsError, pin_kernels
+
+        try:
+            pin_kernels()
+        except NumericsError as exc:
+            log.warning("D-Net inference on this CPU's own kernels: %s", exc)
     try:
         state = torch.load(Path(path), map_location="cpu", weights_only=True)
     except (OSError, RuntimeError, ValueError, EOFError, struct.error) as exc:

@@ -13,13 +13,18 @@ them. Two validation modes:
 Deterministic on the CPU: shuffling depends only on (seed, epoch), the dropout
 masks only on the seed (the model's own generator), torch runs with
 deterministic algorithms and ``threads`` intra-op threads, so the same seed,
-``batch_split`` and thread count give the same weights. One intra-op thread by
-default: on 2 cores shared with other work, 2 threads made an epoch 5-10x slower
-(their barriers wait on a preempted peer), 1 thread at most ~1.3x. The cores are
-used by ``batch_split`` instead (2 by default): each batch in that many fixed
-parts, each part's gradient on its own thread, summed in part order, so the
-weights depend on the number of parts, never on the number of cores or on timing
-(a busy or 1-core machine runs the parts one after the other: the same bits).
+``batch_split`` and thread count give the same weights. With ``numerics: pinned``
+(the default) on every x86-64 CPU model: torch's kernels are pinned to one
+instruction-set-independent path (:mod:`morpinet_data.model.numerics`); where this
+process already runs other kernels, training runs in a child process started with the
+pinned environment (:mod:`morpinet_data.model.child`). ``native``: torch's kernels for
+this CPU (faster; the weights depend on the CPU model). ``model.json`` records the path.
+One intra-op thread by default: on 2 cores shared with other work, 2 threads made an
+epoch 5-10x slower (their barriers wait on a preempted peer), 1 thread at most ~1.3x.
+The cores are used by ``batch_split`` instead (2 by default): each batch in that many
+fixed parts, each part's gradient on its own thread, summed in part order, so the
+weights depend on the number of parts, never on the number of cores or on timing (a
+busy or 1-core machine runs the parts one after the other: the same bits).
 ``batch_split: 1`` is one backward over the whole batch. Validation runs in fixed
 blocks of 2048 windows on the same threads (:func:`validation_errors`).
 
@@ -92,6 +97,7 @@ class TrainResult:
     seconds: float = 0.0
     windows: dict[str, int] = field(default_factory=dict)
     resumed_from: int = 0  # epochs restored from a checkpoint (0: a fresh run)
+    numerics: dict[str, Any] | None = None  # the numerical path in force (NumericsState)
 
 
 def optimizer_and_scheduler(
@@ -101,7 +107,16 @@ def optimizer_and_scheduler(
     parameters: the one recipe of local and Ray training (``train_ray``)."""
     import torch
 
-    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    # The single-tensor update, named: torch takes it on the CPU anyway, and no heuristic
+    # of a later torch may move it to the foreach or fused kernels (other arithmetic).
+    # Pinned: the same update with bias corrections that take no libm pow (PinnedAdam).
+    opt: torch.optim.Adam
+    if cfg.numerics == "pinned":
+        from morpinet_data.model.adam import PinnedAdam
+
+        opt = PinnedAdam(model.parameters(), lr=cfg.lr)
+    else:
+        opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, foreach=False, fused=False)
     sched = torch.optim.lr_scheduler.ReduceLROnPlateau(
         opt,
         mode="min",
@@ -200,7 +215,7 @@ class _BatchParts:
     def __init__(self, model: DNet, parts: int) -> None:
         from concurrent.futures import ThreadPoolExecutor
 
-        from morpinet_data.scale.engine import usable_cpus
+        from morpinet_data.core.cpus import usable_cpus
 
         self.model = model
         self.parts = parts
@@ -290,12 +305,11 @@ def deterministic_torch(threads: int) -> None:
     """Set torch up for reproducible CPU training: ``threads`` intra-op threads and
     deterministic algorithms, without their NaN-filling of every new tensor (each
     kernel writes all of its output, so the fill changes only the time: ~10% of a
-    step). Process-wide torch settings, as ``torch.set_num_threads`` is."""
-    import torch
+    step). Process-wide torch settings, as ``torch.set_num_threads`` is; the whole
+    numerical path (the kernels too): :func:`morpinet_data.model.numerics.apply`."""
+    from morpinet_data.model.numerics import deterministic
 
-    torch.set_num_threads(threads)
-    torch.use_deterministic_algorithms(True)
-    torch.utils.deterministic.fill_uninitialized_memory = False  # type: ignore[attr-defined]
+    deterministic(threads)
 
 
 @keep_freed_memory()
@@ -316,13 +330,23 @@ def train_dnet(
     Raises:
         MorpinetError: no such validation recording, or a checkpoint of another run.
     """
+    from morpinet_data.model import numerics
+
+    try:
+        path = numerics.apply(cfg.numerics, cfg.threads)
+    except numerics.NumericsError:
+        from morpinet_data.model.child import IN_CHILD, train_in_child
+
+        if IN_CHILD:
+            raise
+        log.info("torch in this process runs other kernels: training in a pinned child process")
+        return train_in_child(dataset_dir, cfg, progress, init_state, checkpoint_dir, resume)
     import torch
     from torch.nn import functional
 
     from morpinet_data.dataset.windows import load_split
     from morpinet_data.model.dnet import DNet
 
-    deterministic_torch(cfg.threads)
     torch.manual_seed(cfg.seed)
     data = load_split(dataset_dir, "train")
     tr_idx, va_idx = _split_indices(int(data.x.shape[0]), data.recording, cfg)
@@ -342,7 +366,7 @@ def train_dnet(
     start, spent = 0, 0.0
     ck_meta: dict[str, Any] = {}
     if checkpoint_dir is not None:
-        from morpinet_data.mcap.contracts import sha256_file
+        from morpinet_data.core.digest import sha256_file
 
         checkpoint_dir = Path(checkpoint_dir)
         checkpoint_dir.mkdir(parents=True, exist_ok=True)
@@ -442,6 +466,7 @@ def train_dnet(
         seconds=spent + time.perf_counter() - t0,
         windows={"train": int(tr_idx.size), "val": int(va_idx.size)},
         resumed_from=start,
+        numerics=path.to_record(),
     )
 
 
@@ -473,7 +498,7 @@ def save_model(
     ``engine``: how it was trained when not in this process (Ray Train), in the card."""
     import torch
 
-    from morpinet_data.mcap.contracts import sha256_file
+    from morpinet_data.core.digest import sha256_file
     from morpinet_data.records import DatasetCard
 
     out = Path(out)
@@ -521,6 +546,7 @@ def save_model(
         weights_sha256=sha256_file(out / WEIGHTS),
         curve=[{k: round(v, 6) for k, v in r.items()} for r in result.curve],
         engine=engine,
+        numerics=json.loads(json.dumps(result.numerics)) if result.numerics else None,
     )
     meta.write(out / MODEL_CARD)
     write_curve_csv(result.curve, out / CURVE_CSV)

@@ -18,7 +18,8 @@ run's too: every worker draws the whole global batch's masks from the model's
 generator (seeded as locally) and keeps its own rows (``DNet.dropout_rows``). So
 what differs from local training is float summation order only: the run is the
 local one up to float rounding for any N, and for a given N and seed bit-for-bit
-reproducible.
+reproducible. Each worker sets the training config's numerical path
+(:func:`morpinet_data.model.numerics.apply`) before its first operation.
 """
 
 from __future__ import annotations
@@ -52,18 +53,15 @@ def _worker_loop(config: dict[str, Any]) -> None:  # pragma: no cover - runs in 
     from torch.nn import functional
 
     from morpinet_data.dataset.windows import load_split
+    from morpinet_data.model import numerics
     from morpinet_data.model.dnet import DNet
-    from morpinet_data.model.train import (
-        _split_indices,
-        deterministic_torch,
-        optimizer_and_scheduler,
-        select_epoch,
-    )
+    from morpinet_data.model.train import _split_indices, optimizer_and_scheduler, select_epoch
 
     cfg = TrainConfig(**{**config["cfg"], "val_recordings": tuple(config["cfg"]["val_recordings"])})
     ctx = ray.train.get_context()
     rank, world = ctx.get_world_rank(), ctx.get_world_size()
-    deterministic_torch(config["threads"])
+    # A worker is a fresh process: the pinned path can be set here, before any operation.
+    path = numerics.apply(cfg.numerics, config["threads"])
     torch.manual_seed(cfg.seed)  # the same initial weights as local training
     data = load_split(Path(config["dataset_dir"]), "train")
     tr_idx, va_idx = _split_indices(int(data.x.shape[0]), data.recording, cfg)
@@ -134,6 +132,7 @@ def _worker_loop(config: dict[str, Any]) -> None:  # pragma: no cover - runs in 
         },
         "seconds": time.perf_counter() - t0,
         "windows": {"train": int(tr_idx.size), "val": n_va},
+        "numerics": path.to_record(),
     }
     with tempfile.TemporaryDirectory() as tmp:
         checkpoint = None
@@ -205,6 +204,7 @@ def train_dnet_ray(
         val_metrics=res["val_metrics"],
         seconds=time.perf_counter() - t0,
         windows=res["windows"],
+        numerics=res.get("numerics"),
     )
 
 
