@@ -19,6 +19,7 @@ nav:
   - Concepts: concepts.md
   - Results and protocols: results.md
   - Foxglove: foxglove.md
+  - ROS 2 bags: ros2.md
   - Scaling: scaling.md
   - Errors and faults: errors.md
   - Performance: performance.md

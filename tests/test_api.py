@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 
 from morpinet_data import api
+from morpinet_data.core.schema_files import load_schema, schema_names
 from morpinet_data.errors import MorpinetError
-from morpinet_data.mcap.contracts import load_schema, schema_names
 from morpinet_data.paths import BuildLayout
 from morpinet_data.records import DatasetCard, Metrics, ModelCard, SyncReport, validate_document
 
@@ -129,7 +129,7 @@ def test_ingest_encodes_in_the_reader_threads_as_write_raw_mcap_does(sample_dir,
     one write_raw_mcap writes from the same parsed inputs (the sample's g IMUs + RTK)."""
     from morpinet_data.ingest.dot_csv import read_dot_csv
     from morpinet_data.ingest.rtk import read_rtk_log
-    from morpinet_data.mcap.contracts import write_raw_mcap
+    from morpinet_data.scale.raw_ingest import write_raw_mcap
 
     imus = [sample_dir / "raw_imu_g_4.csv.gz", sample_dir / "raw_imu_g_5.csv.gz"]
     rtk = sample_dir / "rtk_g.nmea.gz"

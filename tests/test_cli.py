@@ -93,7 +93,7 @@ def _assert_domain_error(r, out: Path, pattern: str) -> None:
 
 
 def test_malformed_csv_is_one_line_error_and_no_file(tmp_path, sample_dir, dot_rows):
-    from morpinet_data.ingest.dot_csv import write_dot_csv
+    from morpinet_data.synth.dot_csv import write_dot_csv
 
     p = tmp_path / "bad_4.csv"
     write_dot_csv(p, dot_rows)
@@ -332,7 +332,7 @@ def test_verbosity_flags_anywhere_version_and_python_m(tmp_path, sample_dir):
     assert quiet.stderr == "" and quiet.stdout.strip() == str(out)
     loud = _run(*args, "--verbose")  # and at the end
     assert loud.exit_code == 0 and "imu 4: 20965 samples kept" in loud.stderr
-    assert _run("-q", *args, "-v").exit_code == 1  # not both
+    assert _run("-q", *args, "-v").exit_code == 2  # not both: a usage error
     assert _run("inspect", str(out), "--json", "-q").exit_code == 0
     # after `--` a -v is an argument, not the flag
     assert _run("inspect", "--", "-v").exit_code == 1

@@ -18,11 +18,12 @@ import pyarrow.parquet as pq
 import pytest
 import yaml
 
+from morpinet_data.core.digest import sha256_file
 from morpinet_data.dataset.card import QUANTILE_LEVELS
+from morpinet_data.dataset.handoff import write_published_mcap
 from morpinet_data.dataset.pipeline import load_pipeline
 from morpinet_data.dataset.windows import build_dataset
 from morpinet_data.ingest.published import load_published
-from morpinet_data.mcap.contracts import sha256_file, write_published_mcap
 from morpinet_data.records import DatasetCard, validate_document
 
 

@@ -6,9 +6,9 @@ import jsonschema
 import pytest
 import yaml
 
+from morpinet_data.core.schema_files import load_schema
 from morpinet_data.dataset.pipeline import load_pipeline
 from morpinet_data.errors import PipelineError
-from morpinet_data.mcap.contracts import load_schema
 
 
 def test_paper_pipeline_follows_the_publishers_splits(data_root, repo_root):

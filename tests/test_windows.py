@@ -16,6 +16,7 @@ import pytest
 import yaml
 
 from morpinet_data.dataset.card import train_statistics, window_columns
+from morpinet_data.dataset.handoff import write_published_mcap
 from morpinet_data.dataset.pipeline import CleaningConfig, WindowConfig, load_pipeline
 from morpinet_data.dataset.windows import (
     FLAG_DISTANCE,
@@ -32,8 +33,9 @@ from morpinet_data.dataset.windows import (
 )
 from morpinet_data.errors import InputFormatError
 from morpinet_data.ingest.published import load_published
-from morpinet_data.mcap.contracts import read_synced, write_published_mcap
-from morpinet_data.mcap.io import ChannelStream, read_mcap, write_mcap
+from morpinet_data.mcap.reader import read_mcap
+from morpinet_data.mcap.synced import read_synced
+from morpinet_data.mcap.writer import ChannelStream, write_mcap
 
 WIN, CLEAN = WindowConfig(), CleaningConfig()
 
@@ -187,7 +189,7 @@ def test_missing_mcap_and_broken_contract_leave_nothing(tmp_path, synced_dir, da
     # An MCAP whose IMU has 11 samples for one epoch breaks the 12-per-epoch contract.
     good = synced_mcap_path(pipe.available()[0], synced_dir)
     contents = read_mcap(good)
-    from morpinet_data.mcap.io import read_topic_frames
+    from morpinet_data.mcap.reader import read_topic_frames
 
     frames = read_topic_frames(good, ["/imu/1", "/rtk/ned"])
     bad = empty_build / "mcap" / "synced" / "published" / "e.mcap"

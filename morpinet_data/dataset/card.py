@@ -29,10 +29,11 @@ import numpy.typing as npt
 import pyarrow as pa
 
 from morpinet_data.core.arrow import to_numpy
-from morpinet_data.mcap.contracts import IMU_RATE_HZ, SYNCED_IMU_CHANNELS, sha256_file
+from morpinet_data.core.cpus import usable_cpus
+from morpinet_data.core.digest import sha256_file
+from morpinet_data.mcap.synced import IMU_RATE_HZ, SYNCED_IMU_CHANNELS
 from morpinet_data.paths import DATASET_README, WINDOWS_DIR
 from morpinet_data.records import JSON, DatasetCard, JSONObject
-from morpinet_data.scale.engine import usable_cpus
 
 __all__ = [
     "QUANTILE_LEVELS",

@@ -3,7 +3,8 @@
 One rule per stage with real file targets, so make decides what is out of date:
 
 * raw recordings: ``ingest`` (their files -> ``$(BUILD)/mcap/raw/<rec>.mcap``); ``sync``
-  is the Makefile's pattern rule ``$(BUILD)/mcap/synced/%.mcap``;
+  is the Makefile's pattern rule ``$(BUILD)/mcap/synced/%.mcap``; bag recordings the
+  same with ``ingest --bag`` (on the bag's ``metadata.yaml`` and storage files);
 * published recordings: one grouped rule (``&:``) for all of them
   (``import-published``, for whoever asks for one of those files by name); the import
   re-imports only the trajectories whose MCAP is older than its arrays;
@@ -27,9 +28,10 @@ and ``FORCE`` of the including Makefile; every path under ``$(BUILD)`` comes fro
 
 from __future__ import annotations
 
+import shlex
 from pathlib import Path
 
-from morpinet_data.dataset.pipeline import Pipeline
+from morpinet_data.dataset.pipeline import BagSource, Pipeline
 from morpinet_data.ingest.published_layout import published_layout
 from morpinet_data.paths import BuildLayout
 
@@ -50,6 +52,24 @@ def _rel(p: Path, project: Path) -> str:
         return str(p)
 
 
+def _bag_rule(name: str, bag: BagSource, project: Path) -> list[str]:
+    """The rule that ingests a bag recording (``ingest --bag`` with its options); it
+    depends on the bag's files, not its folder (whose time a rewrite leaves alone)."""
+    inputs = [_rel(p, project) for p in bag.files]
+    opts = [f"--bag {shlex.quote(_rel(bag.bag, project))}"]
+    opts += [f"--imu {i}={shlex.quote(t)}" for i, t in bag.imu.items()]
+    opts += [f"--gnss {shlex.quote(bag.gnss)}"] if bag.gnss else []
+    opts += [f"--mount {i}={shlex.quote(m)}" for i, m in bag.mount.items()]
+    opts += [f"--min-imu-rate {bag.min_imu_rate:g}"] if bag.min_imu_rate is not None else []
+    opts += [f"--date {bag.date}"] if bag.date else []
+    recipe = f"$(CLI) ingest {' '.join(opts)} --recording {name} --out $@".replace("$", "$$")
+    return [
+        f"{MAKE_BUILD.raw_mcap(name)}: {' '.join(inputs)} | $(STAMP)",
+        "\t" + recipe.replace("$$(CLI)", "$(CLI)").replace("$$@", "$@"),
+        "",
+    ]
+
+
 def make_fragment(pipe: Pipeline, project: Path) -> str:
     """The make rules that build ``pipe``'s dataset (see the module docstring)."""
     name = pipe.name
@@ -58,6 +78,10 @@ def make_fragment(pipe: Pipeline, project: Path) -> str:
     synced: list[str] = []
     published = [r for r in pipe.available() if r.source == "published"]
     for r in pipe.available():
+        if r.source == "bag" and r.bag is not None:
+            lines += _bag_rule(r.name, r.bag, project)
+            synced.append(str(MAKE_BUILD.synced_mcap(r.name, published=False)))
+            continue
         if r.source != "raw" or r.raw is None:
             continue
         raw = str(MAKE_BUILD.raw_mcap(r.name))

@@ -54,7 +54,7 @@ from morpinet_data.dataset.handoff import synced_for_windows
 from morpinet_data.dataset.pipeline import CleaningConfig, Pipeline, Recording, WindowConfig
 from morpinet_data.errors import InputFormatError, MorpinetError
 from morpinet_data.ingest.published import SAMPLES_PER_EPOCH, load_published, synced_is_current
-from morpinet_data.mcap.contracts import SYNCED_IMU_CHANNELS, SyncedRecording
+from morpinet_data.mcap.synced import SYNCED_IMU_CHANNELS, SyncedRecording
 from morpinet_data.paths import DATASET_CARD, BuildLayout
 from morpinet_data.records import DatasetCard, JSONObject
 
@@ -62,9 +62,11 @@ __all__ = [
     "CHANNELS",
     "DATASET_SCHEMA_VERSION",
     "FLAGS",
+    "FLAG_GT_INTERPOLATED",
     "WINDOW_SCHEMA",
     "SplitTensors",
     "build_dataset",
+    "gnss_measured",
     "load_split",
     "recording_windows",
     "synced_mcap_path",
@@ -77,6 +79,10 @@ log = logging.getLogger(__name__)
 DATASET_SCHEMA_VERSION = "1"
 CHANNELS = SYNCED_IMU_CHANNELS  # (6,) the order of the window channels
 FLAG_FIRST, FLAG_HEADING, FLAG_NEIGHBOUR, FLAG_DISTANCE = 1, 2, 4, 8
+# Not a cleaning reason (every split; not in FLAGS): the window's ground truth comes from
+# GNSS positions interpolated onto the 10 Hz grid (a bag's GNSS below 10 Hz).
+FLAG_GT_INTERPOLATED = 16
+GT_INTERPOLATED = "GT from GNSS positions interpolated onto the 10 Hz grid (every split)"
 FLAGS = {
     FLAG_FIRST: "first window of the recording",
     FLAG_HEADING: "GT heading change above the threshold",
@@ -141,6 +147,31 @@ def usable_epochs(synced: SyncedRecording) -> npt.NDArray[np.bool_]:
     return ok & ~synced.interpolated
 
 
+def gnss_measured(synced: SyncedRecording) -> npt.NDArray[np.bool_] | None:
+    """(M,) epochs that carry a measured GNSS fix, or None when none is interpolated.
+
+    Ingest of a bag whose GNSS is below 10 Hz lists the measured epochs
+    (``ingest_report.rtk.gnss_measured_utc_ns``, :mod:`morpinet_data.ingest.ros2`);
+    ``sync`` keeps the raw file's ingest report, and its epochs are the raw fixes' times
+    (matched here within 5 ms, the grid's tolerance).
+    """
+    text = synced.metadata.get("ingest_report", {}).get("rtk")
+    if not text:
+        return None
+    doc = json.loads(text)
+    if not isinstance(doc, dict) or not doc.get("gnss_interpolated"):
+        return None
+    measured = np.asarray(doc.get("gnss_measured_utc_ns", []), dtype=np.int64)
+    t = synced.epoch_ns
+    if measured.size == 0:
+        return np.zeros(t.size, dtype=bool)
+    j = np.clip(np.searchsorted(measured, t), 1, max(measured.size - 1, 1))
+    near = np.minimum(
+        np.abs(measured[np.minimum(j, measured.size - 1)] - t), np.abs(measured[j - 1] - t)
+    )
+    return np.asarray(near <= 5_000_000, dtype=bool)
+
+
 def _window_starts(
     usable: npt.NDArray[np.bool_], span_epochs: int, stride: int
 ) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.bool_]]:
@@ -199,6 +230,9 @@ def recording_windows(
             nb[1:] |= jump[:-1]
             flags[nb & ~jump] |= FLAG_NEIGHBOUR
         flags[dist > clean.max_distance_m] |= FLAG_DISTANCE
+    measured = gnss_measured(synced)
+    if measured is not None and k.size:
+        flags[~(measured[k] & measured[k + e])] |= FLAG_GT_INTERPOLATED
     return RecordingWindows(
         start_epoch=k,
         start_ns=synced.epoch_ns[k],
@@ -274,13 +308,13 @@ def _one_recording(args: _Job, compress_threads: int | None = None) -> dict[str,
 
     With an import root, the published recording is first imported to its synced
     MCAP (and hand-off) here, and windowed from what was just written
-    (``compress_threads``: the writer's, see :func:`morpinet_data.mcap.io.write_mcap`).
+    (``compress_threads``: the writer's, see :func:`morpinet_data.mcap.writer.write_mcap`).
     """
     rec, mcap_s, out_s, pipe, import_root = args
     mcap, out = Path(mcap_s), Path(out_s)
     synced: SyncedRecording | None = None
     if import_root is not None:  # the arrays just written, and the writer's hash
-        from morpinet_data.mcap.contracts import import_published_one
+        from morpinet_data.dataset.handoff import import_published_one
 
         digest, synced = import_published_one(Path(import_root), rec.name, mcap, compress_threads)
     if synced is None:
@@ -325,6 +359,7 @@ def _one_recording(args: _Job, compress_threads: int | None = None) -> dict[str,
         "covered_s_before": _covered_s(w.start_epoch, pipe.windows.epochs),
         "covered_s_after": _covered_s(w.start_epoch[clean], pipe.windows.epochs),
         "dropped": {FLAGS[b]: int(((w.flags & b) > 0).sum()) for b in FLAGS},
+        "gt_interpolated_windows": int(((w.flags & FLAG_GT_INTERPOLATED) > 0).sum()),
         "_sum": sums.tolist(),
         "_sumsq": sumsq.tolist(),
         "_n": count,
@@ -518,10 +553,17 @@ def _dataset_card(pipe: Pipeline, results: list[dict[str, Any]]) -> dict[str, An
                 "rows_after": 0,
                 "covered_s_before": 0.0,
                 "covered_s_after": 0.0,
+                "gt_interpolated_windows": 0,
             },
         )
         sp["recordings"].append(r["name"])
-        for key in ("windows_before", "windows_after", "rows_before", "rows_after"):
+        for key in (
+            "windows_before",
+            "windows_after",
+            "rows_before",
+            "rows_after",
+            "gt_interpolated_windows",
+        ):
             sp[key] += r[key]
         for key in ("covered_s_before", "covered_s_after"):
             sp[key] = round(sp[key] + r[key], 3)
@@ -567,6 +609,7 @@ def _dataset_card(pipe: Pipeline, results: list[dict[str, Any]]) -> dict[str, An
             **asdict(pipe.cleaning),
             "applies_to": ["train", "val"],
             "flags": {str(b): m for b, m in FLAGS.items()},
+            "other_flags": {str(FLAG_GT_INTERPOLATED): GT_INTERPOLATED},
             "note": "each recording's first window is dropped, as the publisher meant; its code "
             "instead drops two fixed positions of the concatenated set (its index bookkeeping "
             "runs before the indices exist)",
