@@ -14,10 +14,7 @@ SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "import_graph.py"
 # The stage packages of this layering (the readers, synth and model are checked apart).
 LAYERS = ("core", "mcap", "sync", "nav", "evaluation", "scale")
 # The only import cycles the package may have, each a sorted list of its modules.
-ALLOWED_CYCLES = [
-    # train_dnet hands pinned training to model.child, which imports it back (model/ in rework).
-    ["morpinet_data.model.child", "morpinet_data.model.train"],
-]
+ALLOWED_CYCLES: list[list[str]] = []  # none: every module cycle fails the test
 # Package -> the packages of the project it must not import.
 FORBIDDEN = {
     "core": ("mcap", "ingest", "synth", "sync", "dataset", "model", "nav", "evaluation", "scale"),

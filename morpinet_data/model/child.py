@@ -3,7 +3,7 @@
 :func:`morpinet_data.model.train.train_dnet` comes here when ``numerics: pinned`` cannot
 be set in the calling process (torch there already runs other kernels, fixed at its first
 operation: :mod:`morpinet_data.model.numerics`). The child is ``python -m
-morpinet_data.model.child JOB`` with :data:`~morpinet_data.model.numerics.PINNED_ENV` in
+morpinet_data.model.child_main JOB`` with :data:`~morpinet_data.model.numerics.PINNED_ENV` in
 its environment; it trains with the same arguments, sends each epoch's curve row on its
 stdout (one JSON object a line) and writes the result into the job's folder; the caller
 gets the same :class:`~morpinet_data.model.train.TrainResult` (the same weights) as an
@@ -28,13 +28,13 @@ from morpinet_data.model.config import TrainConfig
 from morpinet_data.model.numerics import pin_environment
 
 if TYPE_CHECKING:
-    from morpinet_data.model.train import TrainResult
+    from morpinet_data.model.result import TrainResult
 
-__all__ = ["IN_CHILD", "train_in_child"]
+__all__ = ["IN_CHILD", "RESULT", "train_in_child"]
 
 _CHILD_ENV = "MORPINET_PINNED_TRAINING_CHILD"
 IN_CHILD = os.environ.get(_CHILD_ENV) == "1"  # this process is such a child: no grandchild
-_RESULT = "result.pt"
+RESULT = "result.pt"  # the child writes its result here, in the job folder
 
 
 def train_in_child(
@@ -53,7 +53,7 @@ def train_in_child(
     import torch
 
     from morpinet_data.model.dnet import DNet
-    from morpinet_data.model.train import TrainResult
+    from morpinet_data.model.result import TrainResult
 
     with tempfile.TemporaryDirectory(prefix="morpinet-train-") as tmp:
         folder = Path(tmp)
@@ -74,7 +74,7 @@ def train_in_child(
         error = None
         with open(folder / "stderr.txt", "w+b") as err:
             proc = subprocess.Popen(
-                [sys.executable, "-m", "morpinet_data.model.child", str(folder)],
+                [sys.executable, "-m", "morpinet_data.model.child_main", str(folder)],
                 stdout=subprocess.PIPE,
                 stderr=err,
                 env=env,
@@ -97,10 +97,10 @@ def train_in_child(
             tail = err.read().decode(errors="replace").strip().splitlines()
         if error is not None:
             raise MorpinetError(error)
-        if rc != 0 or not (folder / _RESULT).exists():
+        if rc != 0 or not (folder / RESULT).exists():
             last = tail[-1] if tail else "no message"
             raise MorpinetError(f"training in a pinned child process failed (exit {rc}): {last}")
-        res = torch.load(folder / _RESULT, map_location="cpu", weights_only=True)
+        res = torch.load(folder / RESULT, map_location="cpu", weights_only=True)
     model = DNet()
     model.load_state_dict(res["model"])
     model.eval()
@@ -123,48 +123,3 @@ def _message(line: str) -> dict[str, Any]:
     except ValueError:
         return {}
     return msg if isinstance(msg, dict) else {}
-
-
-def _main(folder: Path) -> int:  # pragma: no cover - runs in the child process
-    import torch
-
-    from morpinet_data.model.train import train_dnet
-
-    job = json.loads((folder / "job.json").read_text())
-    cfg = TrainConfig(**{**job["cfg"], "val_recordings": tuple(job["cfg"]["val_recordings"])})
-
-    def send(msg: dict[str, Any]) -> None:
-        sys.stdout.write(json.dumps(msg) + "\n")
-        sys.stdout.flush()
-
-    init = torch.load(folder / "init.pt", weights_only=True) if job["init_state"] else None
-    try:
-        r = train_dnet(
-            Path(job["dataset_dir"]),
-            cfg,
-            progress=lambda epoch, row: send({"epoch": epoch, "row": row}),
-            init_state=init,
-            checkpoint_dir=None if job["checkpoint_dir"] is None else Path(job["checkpoint_dir"]),
-            resume=bool(job["resume"]),
-        )
-    except MorpinetError as exc:
-        send({"error": str(exc)})
-        return 1
-    torch.save(
-        {
-            "model": r.model.state_dict(),
-            "curve": r.curve,
-            "best_epoch": r.best_epoch,
-            "val_metrics": r.val_metrics,
-            "seconds": r.seconds,
-            "windows": r.windows,
-            "resumed_from": r.resumed_from,
-            "numerics": r.numerics,
-        },
-        folder / _RESULT,
-    )
-    return 0
-
-
-if __name__ == "__main__":  # pragma: no cover - the child process
-    sys.exit(_main(Path(sys.argv[1])))

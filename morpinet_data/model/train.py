@@ -48,7 +48,7 @@ import logging
 import operator
 import time
 from collections.abc import Callable, Iterable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
 
@@ -59,6 +59,7 @@ from morpinet_data.core.atomic import atomic_output, make_parent_dirs
 from morpinet_data.core.memory import keep_freed_memory
 from morpinet_data.errors import MorpinetError, error_detail, reading
 from morpinet_data.model.config import TrainConfig  # re-exported: its home before
+from morpinet_data.model.result import TrainResult  # re-exported: its home before
 from morpinet_data.paths import (
     CHECKPOINT,
     CHECKPOINT_META,
@@ -84,20 +85,6 @@ R = TypeVar("R")
 CURVE_COLUMNS = ("epoch", "train_l1_m", "val_l1_m", "val_rmse_m", "lr")
 
 log = logging.getLogger(__name__)
-
-
-@dataclass
-class TrainResult:
-    """What training produced: the model, its curve and metrics."""
-
-    model: DNet
-    curve: list[dict[str, float]] = field(default_factory=list)
-    best_epoch: int = 0
-    val_metrics: dict[str, float] = field(default_factory=dict)
-    seconds: float = 0.0
-    windows: dict[str, int] = field(default_factory=dict)
-    resumed_from: int = 0  # epochs restored from a checkpoint (0: a fresh run)
-    numerics: dict[str, Any] | None = None  # the numerical path in force (NumericsState)
 
 
 def optimizer_and_scheduler(
