@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from morpinet_data.core.memory import keep_freed_memory
+from morpinet_data.core.paths_guard import check_distinct
 from morpinet_data.errors import MorpinetError, need_file
 from morpinet_data.paths import MODEL_CARD, ONNX, REPORT_MD, WEIGHTS, BuildLayout, slug
 from morpinet_data.records import JSON, DatasetCard, JSONObject, Metrics, ModelCard, SyncReport
@@ -35,6 +36,7 @@ from morpinet_data.records import JSON, DatasetCard, JSONObject, Metrics, ModelC
 if TYPE_CHECKING:
     from morpinet_data.dataset.pipeline import Pipeline
     from morpinet_data.evaluation.stream import NavigateResult
+    from morpinet_data.export.bag import BagExport
     from morpinet_data.ingest.dot_csv import DotExport
     from morpinet_data.ingest.rtk import RtkFixes
     from morpinet_data.model.dnet import DNet
@@ -52,9 +54,11 @@ __all__ = [
     "TrainOutcome",
     "WindowsResult",
     "evaluate",
+    "export_bag",
     "export_onnx",
     "import_published",
     "ingest",
+    "ingest_bag",
     "ingest_sync",
     "load_model",
     "navigate",
@@ -140,13 +144,8 @@ def ingest(
 
     from morpinet_data.ingest.dot_csv import read_dot_csv
     from morpinet_data.ingest.rtk import read_rtk_log
-    from morpinet_data.mcap.contracts import (
-        EncodedExport,
-        EncodedFixes,
-        encode_export,
-        encode_fixes,
-        write_encoded_raw_mcap,
-    )
+    from morpinet_data.mcap.raw import EncodedExport, EncodedFixes, encode_export, encode_fixes
+    from morpinet_data.scale.raw_ingest import write_encoded_raw_mcap
 
     specs = [s if isinstance(s, tuple) else (None, Path(s)) for s in imu]
     if not specs:
@@ -157,16 +156,32 @@ def ingest(
     _need_out(Path(out), ".mcap")
     if date is not None and not re.fullmatch(r"\d{4}-\d{2}-\d{2}", date):
         raise MorpinetError(f"--date {date!r}: expected YYYY-MM-DD", path=rtk)
+    check_distinct(
+        [*(("the IMU export", p) for _, p in specs), ("the RTK log", rtk)], [("--out", out)]
+    )
+    # The IMU ids come from the names: checked before any file is parsed.
+    from morpinet_data.ingest.dot_csv import imu_id_from_path
+
+    ids = [str(i) if i is not None else imu_id_from_path(Path(p)) for i, p in specs]
+    for k, (imu_id, (_, path)) in enumerate(zip(ids, specs, strict=True)):
+        if imu_id in ids[:k]:
+            first = specs[ids.index(imu_id)][1]
+            raise MorpinetError(
+                f"two exports have the same IMU id {imu_id!r} ({first} and {path}); "
+                "name them as ID=PATH",
+                path=path,
+            )
+    specs = [(i, Path(p)) for i, (_, p) in zip(ids, specs, strict=True)]
     from concurrent.futures import ThreadPoolExecutor
 
-    from morpinet_data.scale.engine import usable_cpus
+    from morpinet_data.core.cpus import usable_cpus
 
     total = len(specs) + 2
 
-    def read_export(path: Path, imu_id: str | None) -> EncodedExport:
+    def read_export(path: Path, imu_id: str | None) -> EncodedExport[DotExport]:
         return encode_export(read_dot_csv(path, imu_id=imu_id))
 
-    def read_fixes() -> EncodedFixes:
+    def read_fixes() -> EncodedFixes[RtkFixes]:
         return encode_fixes(read_rtk_log(Path(rtk), date=date))
 
     # Every export and the RTK log are read at once in threads (the parsers run in
@@ -183,16 +198,82 @@ def ingest(
         _tick(progress, len(specs), total, f"reading {Path(rtk).name}")
         rtk_encoded = rtk_job.result()
     exports, fixes = [e.export for e in encoded], rtk_encoded.fixes
-    ids = [e.imu_id for e in exports]
-    if len(set(ids)) != len(ids):
-        raise MorpinetError(
-            f"two exports have the same IMU id ({', '.join(ids)}); name them as ID=PATH",
-            path=exports[-1].path,
-        )
     _tick(progress, len(specs) + 1, total, f"writing {Path(out).name}")
     write_encoded_raw_mcap(Path(out), recording or Path(out).stem, encoded, rtk_encoded)
     _tick(progress, total, total, "done")
     return IngestResult(out=Path(out), exports=exports, fixes=fixes)
+
+
+def ingest_bag(
+    bag: Path,
+    out: Path,
+    imu: dict[str, str] | None = None,
+    gnss: str | None = None,
+    mounts: dict[str, str] | None = None,
+    recording: str | None = None,
+    date: str | None = None,
+    progress: ProgressFn | None = None,
+    min_imu_hz: float | None = None,
+) -> IngestResult:
+    """A ROS 2 bag (rosbag2 folder, or a bare ``.mcap`` / ``.db3``) -> raw MCAP.
+
+    The same raw contract as :func:`ingest` (``sync`` and every later stage run
+    unchanged). ``imu``: id -> ``sensor_msgs/msg/Imu`` topic (default: every Imu
+    topic); ``gnss``: the NavSatFix or ``nmea_msgs/msg/Sentence`` topic (default: the
+    one there is); ``mounts``: id -> mounting (``flu`` default, ``frd``,
+    ``upside-down``, ``rpy:R,P,Y`` degrees, ``xyzw:X,Y,Z,W``); ``date``: for GGA-only
+    NMEA sentences; ``min_imu_hz``: the IMU rate floor (default 60 Hz, what D-Net's
+    window needs). Sample time: ``header.stamp`` (see :mod:`morpinet_data.ingest.ros2`,
+    which also says how other rates are resampled). Needs the ``ros`` extra.
+    """
+    from dataclasses import replace
+
+    from morpinet_data.core.digest import file_record
+    from morpinet_data.ingest.ros2 import read_bag, require_rosbags
+    from morpinet_data.mcap.raw import encode_export, encode_fixes
+    from morpinet_data.scale.raw_ingest import write_encoded_raw_mcap
+
+    require_rosbags("ingest --bag")
+    if not Path(bag).exists():
+        raise MorpinetError("bag not found", path=bag)
+    _need_out(Path(out), ".mcap")
+    whole = [("the bag folder", bag)] if Path(bag).is_dir() else []
+    check_distinct([] if whole else [("the bag", bag)], [("--out", out)], trees=whole)
+    if date is not None:
+        import re
+
+        if not re.fullmatch(r"\d{4}-\d{2}-\d{2}", date):
+            raise MorpinetError(f"--date {date!r}: expected YYYY-MM-DD", path=bag)
+    _tick(progress, 0, 3, f"reading {Path(bag).name}")
+    floor = {} if min_imu_hz is None else {"min_imu_hz": float(min_imu_hz)}
+    rec = read_bag(Path(bag), imu=imu, gnss=gnss, mounts=mounts, date=date, **floor)
+    _tick(progress, 1, 3, "encoding")
+    files = [*rec.files, *([Path(bag) / "metadata.yaml"] if Path(bag).is_dir() else [])]
+    bag_files = [file_record(f) for f in files]
+    base = {**bag_files[0], "bag": str(bag)}
+    encoded = []
+    for k, e in enumerate(rec.exports):
+        topic = e.preamble.get("Topic", "")
+        extra = {"bag_files": bag_files} if k == 0 else {}
+        encoded.append(replace(encode_export(e), record={**base, "topic": topic, **extra}))
+    gnss_topic = str(getattr(rec.fixes.report, "ros", {}).get("topic", ""))
+    rtk = replace(encode_fixes(rec.fixes), record={**base, "topic": gnss_topic})
+    _tick(progress, 2, 3, f"writing {Path(out).name}")
+    write_encoded_raw_mcap(Path(out), recording or Path(out).stem, encoded, rtk)
+    _tick(progress, 3, 3, "done")
+    return IngestResult(out=Path(out), exports=rec.exports, fixes=rec.fixes)
+
+
+def export_bag(source: Path, out: Path, storage: str = "mcap") -> BagExport:
+    """A synced or results MCAP -> a rosbag2 folder of standard ROS 2 types
+    (``sensor_msgs/msg/Imu`` in REP-103, NavSatFix, PoseStamped, TFMessage; see
+    :mod:`morpinet_data.export.bag`). ``storage``: ``mcap`` or ``sqlite3``. Needs the
+    ``ros`` extra."""
+    from morpinet_data.export.bag import export_bag as write_bag
+
+    need_file(Path(source), "MCAP file")
+    check_distinct([("the MCAP", source)], [], folders=[("--out", out)])
+    return write_bag(Path(source), Path(out), storage)
 
 
 @dataclass(frozen=True)
@@ -219,7 +300,7 @@ def sync(
     ``plot``: also write the evidence PNG.
     """
     from morpinet_data.core.atomic import check_output_paths
-    from morpinet_data.mcap.contracts import read_raw
+    from morpinet_data.mcap.raw import read_raw
     from morpinet_data.sync.align import synchronize, write_sync_result
 
     need_file(Path(raw), "raw MCAP")
@@ -229,6 +310,9 @@ def sync(
     if plot is not None and Path(plot).suffix != ".png":
         raise MorpinetError("--plot must end in .png", path=plot)
     check_output_paths(Path(out), report, plot)  # every output writable before any is written
+    check_distinct(
+        [("the raw MCAP", raw)], [("--out", out), ("--report", report), ("--plot", plot)]
+    )
     _tick(progress, 0, 4, "reading")
     rec = read_raw(Path(raw))
     _tick(progress, 1, 4, "aligning clocks")
@@ -262,16 +346,25 @@ def ingest_sync(
     jobs: int = 1,
     engine: str = "local",
     progress: ProgressFn | None = None,
+    force: bool = False,
 ) -> list[dict[str, Any]]:
     """Ingest and sync every raw recording of a manifest (:mod:`morpinet_data.scale.manifest`),
     one task per recording on ``engine``; ``out_dir`` a folder or a pyarrow.fs URI
-    (``raw/``, ``synced/``, ``sync/`` under it). Returns one summary per recording."""
+    (``raw/``, ``synced/``, ``sync/``, ``done/`` under it). Returns one summary per
+    recording. A recording already made from the same inputs (by content) and version
+    is skipped (``"skipped": True`` in its summary) unless ``force``."""
     from morpinet_data.scale.engine import Engine
-    from morpinet_data.scale.manifest import ingest_sync_manifest, load_manifest
+    from morpinet_data.scale.manifest import ingest_sync_jobs, ingest_sync_manifest, load_manifest
 
     need_file(Path(manifest), "manifest")
     eng = _engine(engine, jobs) or Engine("local", jobs)
     recs = load_manifest(Path(manifest))
+    planned = ingest_sync_jobs(recs, out_dir)
+    check_distinct(
+        [("the manifest", manifest)]
+        + [(f"{j.args.name}'s {k}", u) for j in planned for k, u in j.inputs.items()],
+        [(f"{j.args.name}'s {k}", u) for j in planned for k, u in j.outputs.items()],
+    )
     count = [0]
 
     def one_done(r: dict[str, Any]) -> None:
@@ -279,7 +372,7 @@ def ingest_sync(
         _tick(progress, count[0], len(recs), f"ingest-sync {r['name']}")
 
     _tick(progress, 0, len(recs), "ingest-sync")
-    return ingest_sync_manifest(recs, out_dir, eng, one_done)
+    return ingest_sync_manifest(recs, out_dir, eng, one_done, force=force)
 
 
 @keep_freed_memory()
@@ -299,8 +392,8 @@ def import_published(
     newer than their arrays are skipped unless ``force``). ``jobs`` worker threads
     (``engine="ray"``: one Ray task per trajectory, see :mod:`morpinet_data.scale.engine`).
     """
+    from morpinet_data.dataset.handoff import import_published_job
     from morpinet_data.ingest.published import load_published, synced_is_current
-    from morpinet_data.mcap.contracts import import_published_job
 
     eng = _engine(engine, jobs)
     root = Path(root)
@@ -319,13 +412,17 @@ def import_published(
     todo: list[tuple[str, str, str]] = []
     size: dict[str, int] = {}
     skipped = []
+    arrays: list[tuple[str, Path]] = []
     for name, target in targets:
         traj = load_published(root, name, check_values=False)  # shapes, before any work
         size[name] = sum(p.stat().st_size for p in traj.files)
+        arrays.extend((f"the published array of {name}", p) for p in traj.files)
         if out_dir is not None and not force and synced_is_current(traj.files, target):
             skipped.append(name)
             continue
         todo.append((str(root), name, str(target)))
+    outputs = [("--out" if out is not None else f"--out-dir's {n}.mcap", t) for n, t in targets]
+    check_distinct(arrays, outputs)
     done: list[str] = []
     _tick(progress, 0, len(todo), "import")
     if eng is not None:
@@ -396,6 +493,18 @@ def windows(
     eng = _engine(engine, jobs)
     pipe = _pipeline(pipeline, data)
     target = Path(out) if out is not None else BuildLayout(Path(build)).dataset_dir(pipe.name)
+    from morpinet_data.dataset.windows import synced_mcap_path
+
+    check_distinct(
+        [("the pipeline", pipe.path)]
+        + [
+            (f"the synced MCAP of {r.name!r}", synced_mcap_path(r, Path(build)))
+            for r in pipe.available()
+        ]
+        + ([("the dataset root", pipe.data_root)] if import_published else []),
+        [],
+        folders=[("--out" if out is not None else "the dataset folder", target)],
+    )
     total = len(pipe.available())
     count = [0]
 
@@ -513,7 +622,7 @@ class LoadedModel:
 
 def load_model(model_dir: Path | None = None, weights: Path | None = None) -> LoadedModel:
     """A model folder from ``train`` (``weights.pt`` + ``model.json``) or a bare state_dict."""
-    from morpinet_data.mcap.contracts import sha256_file
+    from morpinet_data.core.digest import sha256_file
 
     if (model_dir is None) == (weights is None):
         raise MorpinetError(
@@ -573,16 +682,20 @@ def evaluate(
     the heading filter); default: the pipeline's, else the model card's
     ``evaluation.gyro_bias`` under the honest protocol, else ``none``.
     """
+    from morpinet_data.core.atomic import staged_outputs
+    from morpinet_data.core.digest import sha256_file
+    from morpinet_data.core.modes import EvalProtocol, GyroBiasSource, HeadingFilter
+    from morpinet_data.dataset.windows import synced_mcap_path
     from morpinet_data.evaluation.evaluate import EvalConfig
     from morpinet_data.evaluation.evaluate import evaluate as run_evaluation
     from morpinet_data.evaluation.report import plot_tracks, write_report
-    from morpinet_data.mcap.contracts import sha256_file
+    from morpinet_data.evaluation.results_mcap import write_results_mcap
 
-    if heading is not None and heading not in ("fusion", "madgwick"):
+    if heading is not None and heading not in tuple(HeadingFilter):
         raise MorpinetError(f"--heading {heading!r}: expected fusion or madgwick")
-    if protocol is not None and protocol not in ("honest", "publisher"):
+    if protocol is not None and protocol not in tuple(EvalProtocol):
         raise MorpinetError(f"--protocol {protocol!r}: expected honest or publisher")
-    if gyro_bias is not None and gyro_bias not in ("none", "training"):
+    if gyro_bias is not None and gyro_bias not in tuple(GyroBiasSource):
         raise MorpinetError(f"--gyro-bias {gyro_bias!r}: expected none or training")
     loaded = load_model(model_dir, weights)
     import torch
@@ -593,7 +706,8 @@ def evaluate(
     if (
         gyro_bias is None
         and "gyro_bias" not in pipe.evaluation
-        and (protocol or pipe.evaluation.get("protocol", "honest")) == "honest"
+        and (protocol or pipe.evaluation.get("protocol", EvalProtocol.HONEST))
+        == EvalProtocol.HONEST
         and isinstance(card_eval, dict)
         and pipe.by_split("train")  # the calibration is estimated on the train split
     ):
@@ -611,6 +725,23 @@ def evaluate(
         raise MorpinetError(f"evaluation: {exc}", path=pipe.path) from None
     layout = BuildLayout(Path(build))
     target = Path(out) if out is not None else layout.report_dir(pipe.name)
+    evaluated = [*pipe.by_split("test"), *pipe.by_split("ins")]
+    reads: list[tuple[str, str | Path | None]] = [
+        ("the pipeline", pipe.path),
+        ("the weights", str(loaded.info["source"])),
+        ("the model card", None if model_dir is None else Path(model_dir) / MODEL_CARD),
+        ("the dataset card", layout.dataset_card(pipe.name)),
+    ]
+    check_distinct(
+        reads
+        + [(f"the synced MCAP of {r.name!r}", synced_mcap_path(r, Path(build))) for r in evaluated],
+        [(f"the report's {n}", target / n) for n in ("metrics.json", REPORT_MD)]
+        + [(f"the plot of {r.name!r}", target / f"{slug(r.name)}.png") for r in evaluated]
+        + [
+            (f"the results MCAP of {r.name!r}", target / f"{r.slug}.mcap")
+            for r in pipe.by_split("test")
+        ],
+    )
     total = len(pipe.by_split("test")) + len(pipe.by_split("ins"))
     count = [0]
 
@@ -625,32 +756,23 @@ def evaluate(
     if card.exists():
         doc["dataset"] = {"path": str(card), "sha256": sha256_file(card)}
     metrics = Metrics.from_dict(doc, "metrics")
-    target.mkdir(parents=True, exist_ok=True)
-    plots = []
-    for name, tr in tracks.items():
-        png = target / f"{slug(name)}.png"
-        plot_tracks(name, tr, png)
-        plots.append(png)
-    _write_results_mcaps(pipe, Path(build), target, tracks)
-    metrics.write(target / "metrics.json")
-    write_report(doc, target / REPORT_MD, [p.name for p in plots])
+    plots = [target / f"{slug(name)}.png" for name in tracks]
+    # Every output of the report folder as one set: none is left when a later one fails.
+    with staged_outputs(target, last=(REPORT_MD, "metrics.json")) as staging:
+        for name, png in zip(tracks, plots, strict=True):
+            plot_tracks(name, tracks[name], staging / png.name)
+        for rec in pipe.by_split("test"):
+            if rec.name in tracks:
+                write_results_mcap(
+                    staging / f"{rec.slug}.mcap",
+                    rec.name,
+                    tracks[rec.name],
+                    synced_mcap_path(rec, Path(build)),
+                    pipe.name,
+                )
+        metrics.write(staging / "metrics.json")
+        write_report(metrics, staging / REPORT_MD, [p.name for p in plots])
     return EvaluateResult(target, metrics, target / REPORT_MD, plots)
-
-
-def _write_results_mcaps(pipe: Pipeline, build: Path, target: Path, tracks: dict[str, Any]) -> None:
-    """One results MCAP per test recording (``<target>/<recording>.mcap``; results_mcap.py)."""
-    from morpinet_data.dataset.windows import synced_mcap_path
-    from morpinet_data.evaluation.results_mcap import write_results_mcap
-
-    for rec in pipe.by_split("test"):
-        if rec.name in tracks:
-            write_results_mcap(
-                target / f"{rec.slug}.mcap",
-                rec.name,
-                tracks[rec.name],
-                synced_mcap_path(rec, build),
-                pipe.name,
-            )
 
 
 def navigate(synced: Path, model_dir: Path, out: Path, backend: str = "auto") -> NavigateResult:
@@ -667,6 +789,11 @@ def navigate(synced: Path, model_dir: Path, out: Path, backend: str = "auto") ->
         raise MorpinetError("model folder not found", path=model_dir)
     if backend not in ("auto", "onnx", "torch"):
         raise MorpinetError(f"backend {backend!r}: expected auto, onnx or torch")
+    check_distinct(
+        [("the synced MCAP", synced)]
+        + [(f"the model's {n}", Path(model_dir) / n) for n in (WEIGHTS, MODEL_CARD, ONNX)],
+        [("--out", out)],
+    )
     predict, chosen = dnet_predictor(Path(model_dir), backend)
     if chosen == "torch":
         import torch
@@ -684,6 +811,13 @@ def export_onnx(
     if target.suffix != ".onnx":
         raise MorpinetError("output must end in .onnx", path=target)
     loaded = load_model(model_dir, weights)
+    check_distinct(
+        [
+            ("the weights", str(loaded.info["source"])),
+            ("the model card", None if model_dir is None else Path(model_dir) / MODEL_CARD),
+        ],
+        [("--out", target)],
+    )
     try:
         import onnx  # noqa: F401
     except ImportError:

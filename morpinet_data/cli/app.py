@@ -219,8 +219,8 @@ def _root(
         ),
     ] = False,
 ) -> None:
-    if verbose and quiet:
-        _fail("give at most one of -v/--verbose and -q/--quiet")
+    if verbose and quiet:  # a usage error (exit 2), as every other bad combination of flags
+        raise typer.BadParameter("give at most one of them", param_hint="-v/--verbose, -q/--quiet")
     err.quiet = quiet
     logging.basicConfig(
         level=logging.INFO if verbose else logging.ERROR,
@@ -235,25 +235,69 @@ def _parse_imu(spec: str) -> tuple[str | None, Path]:
     return None, Path(spec)
 
 
+def _parse_pairs(specs: list[str] | None, option: str) -> dict[str, str]:
+    """``ID=VALUE`` options as a dict (a usage error for any other form)."""
+    out: dict[str, str] = {}
+    for spec in specs or []:
+        m = re.fullmatch(r"([A-Za-z0-9]+)=(.+)", spec)
+        if not m:
+            raise typer.BadParameter(f"{spec!r}: expected ID=VALUE", param_hint=option)
+        out[m.group(1)] = m.group(2)
+    return out
+
+
 @app.command()
 def ingest(
+    out_path: Annotated[Path, typer.Option("--out", help="The raw MCAP to write (.mcap).")],
     imu: Annotated[
-        list[str],
+        list[str] | None,
         typer.Option(
             "--imu",
             help="A Movella DOT CSV export (.csv or .csv.gz), as [ID=]PATH. The IMU id is ID, "
-            "else the file stem's trailing _<n> (raw_imu_g_4.csv -> 4). Repeat for each sensor.",
+            "else the file stem's trailing _<n> (raw_imu_g_4.csv -> 4). Repeat for each sensor. "
+            "With --bag: ID=TOPIC, a sensor_msgs/msg/Imu topic (default: every Imu topic).",
         ),
-    ],
+    ] = None,
     rtk: Annotated[
-        Path,
+        Path | None,
         typer.Option(
             "--rtk",
             help="The RTK receiver's log: NMEA 0183 (GGA + RMC/ZDA), RTKLIB .pos or Javad GREIS "
             "(.jps); gzip is read too.",
         ),
-    ],
-    out_path: Annotated[Path, typer.Option("--out", help="The raw MCAP to write (.mcap).")],
+    ] = None,
+    bag: Annotated[
+        Path | None,
+        typer.Option(
+            "--bag",
+            help="A ROS 2 recording instead of --imu files and --rtk: a rosbag2 folder "
+            "(metadata.yaml + .mcap or .db3) or a bare .mcap/.db3. Needs the ros extra.",
+        ),
+    ] = None,
+    gnss: Annotated[
+        str | None,
+        typer.Option(
+            "--gnss",
+            help="With --bag: the sensor_msgs/msg/NavSatFix or nmea_msgs/msg/Sentence topic "
+            "(default: the one there is).",
+        ),
+    ] = None,
+    mount: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--mount",
+            help="With --bag: ID=MOUNT, how an IMU is mounted: flu (REP-103, the default), frd, "
+            "upside-down, rpy:R,P,Y (degrees) or xyzw:X,Y,Z,W (the IMU frame in base_link).",
+        ),
+    ] = None,
+    min_imu_rate: Annotated[
+        float | None,
+        typer.Option(
+            "--min-imu-rate",
+            help="With --bag: the IMU rate floor in Hz (default 60, what D-Net's 24-sample "
+            "window needs); lower it only for a raw MCAP to sync or inspect.",
+        ),
+    ] = None,
     recording: Annotated[
         str | None,
         typer.Option(
@@ -268,25 +312,107 @@ def ingest(
         ),
     ] = None,
 ) -> None:
-    """Read raw DOT exports and an RTK log into one raw MCAP (device clocks, sensor frame)."""
+    """Read raw DOT exports and an RTK log, or a ROS 2 bag, into one raw MCAP (device
+    clocks, sensor frame)."""
     from morpinet_data import api
 
-    with _domain_errors(), _Reporter("ingest") as progress:
-        res = api.ingest(
-            [_parse_imu(s) for s in imu], rtk, out_path, recording, date, progress=progress
+    if bag is None:
+        if not imu or rtk is None:
+            raise typer.BadParameter("give --imu files and --rtk, or --bag", param_hint="--imu")
+        for name, given in (("--gnss", gnss), ("--mount", mount), ("--min-imu-rate", min_imu_rate)):
+            if given:
+                raise typer.BadParameter(f"{name} is for --bag", param_hint=name)
+    elif rtk is not None:
+        raise typer.BadParameter(
+            "--rtk is for DOT exports; a bag's GNSS is --gnss TOPIC", param_hint="--rtk"
         )
+    else:
+        for spec in imu or []:
+            value = spec.split("=", 1)[-1]
+            if value.lower().endswith((".csv", ".csv.gz")) or Path(value).is_file():
+                raise typer.BadParameter(
+                    f"{spec!r}: with --bag, --imu names a topic (ID=TOPIC, e.g. "
+                    "4=/imu/4/data); DOT exports are ingested without --bag",
+                    param_hint="--imu",
+                )
+    with _domain_errors(), _Reporter("ingest") as progress:
+        if bag is not None:
+            res = api.ingest_bag(
+                bag,
+                out_path,
+                imu=_parse_pairs(imu, "--imu") or None,
+                gnss=gnss,
+                mounts=_parse_pairs(mount, "--mount") or None,
+                recording=recording,
+                date=date,
+                progress=progress,
+                min_imu_hz=min_imu_rate,
+            )
+        else:
+            assert rtk is not None  # checked above
+            res = api.ingest(
+                [_parse_imu(s) for s in imu or []],
+                rtk,
+                out_path,
+                recording,
+                date,
+                progress=progress,
+            )
     for e in res.exports:
         r = e.report
         extra = f", {len(r.gaps)} gap(s)" if r.gaps else ""
-        _note(
-            f"imu {e.imu_id}: {r.rows_kept} samples kept of {r.rows_read} rows "
-            f"({r.dropped_startup_zero} start-up, {r.dropped_truncated_final} truncated{extra})"
-        )
+        ros = getattr(r, "ros", None)
+        if isinstance(ros, dict):
+            lag = ros["log_minus_header_ns"]
+            _note(
+                f"imu {e.imu_id}: {ros['topic']} {r.rows_read} messages at {ros['rate_hz']:.3f} Hz "
+                f"-> {r.rows_kept} samples ({ros['resampling']['method'].split(':')[0]}){extra}; "
+                f"sample time {ros['sample_time']}, log - header {lag['min'] / 1e6:.3f} / "
+                f"{lag['median'] / 1e6:.3f} / {lag['max'] / 1e6:.3f} ms (min / median / max)"
+            )
+        else:
+            _note(
+                f"imu {e.imu_id}: {r.rows_kept} samples kept of {r.rows_read} rows "
+                f"({r.dropped_startup_zero} start-up, {r.dropped_truncated_final} truncated{extra})"
+            )
         for w in r.warnings:
             _warn(f"{e.path}: {w}")
-    _note(f"rtk: {res.fixes.report.epochs} epochs ({res.fixes.time_source})")
+    ros = getattr(res.fixes.report, "ros", None)
+    if isinstance(ros, dict) and "status_counts" in ros:
+        _note(
+            f"gnss: {ros['topic']} {ros['messages']} fixes at {ros['rate_hz']:.3f} Hz -> "
+            f"{res.fixes.report.epochs} epochs ({ros['interpolated_epochs']} interpolated), "
+            f"{ros['dropped_no_fix']} without a fix dropped"
+        )
+    else:
+        _note(f"rtk: {res.fixes.report.epochs} epochs ({res.fixes.time_source})")
     for w in res.fixes.report.warnings:
         _warn(f"{res.fixes.path}: {w}")
+    out.print(str(res.out), markup=False, highlight=False)
+
+
+@app.command("export-bag")
+def export_bag(
+    source: Annotated[
+        Path, typer.Argument(help="A synced MCAP (sync, import-published) or a results MCAP.")
+    ],
+    out_dir: Annotated[Path, typer.Option("--out", help="The rosbag2 folder to write.")],
+    storage: Annotated[
+        str, typer.Option("--storage", help="mcap (default) or sqlite3 (.db3).")
+    ] = "mcap",
+) -> None:
+    """Write a synced or results MCAP as a ROS 2 bag of standard message types."""
+    from morpinet_data import api
+    from morpinet_data.export.bag import STORAGES
+
+    if storage not in STORAGES:
+        raise typer.BadParameter(
+            f"{storage!r}: expected {' or '.join(STORAGES)}", param_hint="--storage"
+        )
+    with _domain_errors():
+        res = api.export_bag(source, out_dir, storage)
+    for topic, n in res.counts.items():
+        _note(f"{topic}: {n} {res.types[topic]}")
     out.print(str(res.out), markup=False, highlight=False)
 
 
@@ -746,13 +872,23 @@ def ingest_sync(
     ],
     jobs: Annotated[int, _jobs("Worker processes.")] = 1,
     engine: EngineOpt = "local",
+    force: Annotated[
+        bool,
+        typer.Option(
+            "--force",
+            help="Redo every recording, also those whose outputs a previous run made from "
+            "the same inputs (by content) and version (done/<name>.json).",
+        ),
+    ] = False,
 ) -> None:
     """Ingest and sync every raw recording of a manifest, one task per recording."""
     from morpinet_data import api
 
     with _domain_errors(), _Reporter("ingest-sync") as progress:
-        done = api.ingest_sync(manifest, out_dir, jobs, engine, progress=progress)
+        done = api.ingest_sync(manifest, out_dir, jobs, engine, progress=progress, force=force)
     for r in done:
+        if r.get("skipped"):
+            _note(f"{r['name']}: up to date (the same inputs and version), skipped")
         for imu_id, c in r["clocks"].items():
             _note(
                 f"{r['name']} imu {imu_id}: offset {c['offset_s']:.6f} s, correlation "
