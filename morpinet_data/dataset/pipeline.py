@@ -1,7 +1,8 @@
 """Pipeline definitions (``pipelines/<name>.yaml``): recordings, splits, windows, cleaning.
 
 A pipeline names its recordings, the source of each (a published trajectory of
-the public dataset, or raw DOT exports plus an RTK log to ingest and sync), the
+the public dataset, raw DOT exports plus an RTK log to ingest and sync, or a ROS 2
+bag to ingest with ``ingest --bag`` and sync), the
 split each belongs to, the window parameters, the training-set cleaning rules
 and, for later stages, training and evaluation settings. It is validated whole on
 load against its JSON Schema ``schemas/pipeline.json`` (``training:`` and
@@ -23,11 +24,13 @@ from __future__ import annotations
 import datetime as dt
 import hashlib
 from dataclasses import dataclass, field
+from enum import StrEnum
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import yaml
 
+from morpinet_data.core.modes import EvalProtocol, GyroBiasSource, HeadingFilter
 from morpinet_data.errors import MorpinetError, PipelineError, need_file
 from morpinet_data.ingest.published_layout import (
     SAMPLES_PER_EPOCH,
@@ -39,6 +42,7 @@ from morpinet_data.model.config import TrainConfig
 __all__ = [
     "PROTOCOLS",
     "SPLITS",
+    "BagSource",
     "CleaningConfig",
     "EvalConfig",
     "Pipeline",
@@ -63,16 +67,53 @@ class RawSource:
 
 
 @dataclass(frozen=True)
+class BagSource:
+    """A ROS 2 bag of one recording and how to read it (``ingest --bag``'s options).
+
+    Attributes:
+        bag: a rosbag2 folder or a bare ``.mcap`` / ``.db3``.
+        files: what make depends on: the folder's ``metadata.yaml`` and storage files
+            (a folder's time does not change when a file in it is rewritten), or the file.
+        imu: IMU id -> ``sensor_msgs/msg/Imu`` topic (empty: every Imu topic).
+        gnss: the GNSS topic (None: the one there is).
+        mount: IMU id -> mounting text (``--mount``; default ``flu``).
+        min_imu_rate: the IMU rate floor in Hz (None: the default 60).
+        date: ``YYYY-MM-DD`` for GGA-only NMEA sentences.
+    """
+
+    bag: Path
+    files: tuple[Path, ...] = ()
+    imu: dict[str, str] = field(default_factory=dict)
+    gnss: str | None = None
+    mount: dict[str, str] = field(default_factory=dict)
+    min_imu_rate: float | None = None
+    date: str | None = None
+
+
+_BAG_SUFFIXES = (".mcap", ".db3")
+_BAG_ONLY = ("bag", "gnss", "mount", "min_imu_rate")
+
+
+def _bag_files(bag: Path) -> tuple[Path, ...]:
+    if bag.is_dir():
+        return tuple(sorted(p for p in bag.iterdir() if p.suffix in _BAG_SUFFIXES)) + (
+            (bag / "metadata.yaml",) if (bag / "metadata.yaml").exists() else ()
+        )
+    return (bag,)
+
+
+@dataclass(frozen=True)
 class Recording:
     """One recording of a pipeline.
 
     Attributes:
         name: unique name, e.g. ``h``, ``morpi_train/j`` or ``g``.
-        source: ``"published"`` or ``"raw"``.
+        source: ``"published"``, ``"raw"`` or ``"bag"``.
         split: one of :data:`SPLITS`.
         optional: a missing source is recorded and skipped instead of an error.
         note: free text (why optional, provenance).
         raw: the raw files when ``source == "raw"``.
+        bag: the bag and its reading options when ``source == "bag"``.
         missing: why the recording cannot be built here (optional ones only).
     """
 
@@ -83,6 +124,7 @@ class Recording:
     note: str = ""
     raw: RawSource | None = None
     missing: str | None = None
+    bag: BagSource | None = None
 
     @property
     def slug(self) -> str:
@@ -138,18 +180,20 @@ class CleaningConfig:
 
 
 # The evaluation protocols: see morpinet_data.evaluation.evaluate's module docstring.
-PROTOCOLS = ("honest", "publisher")
+PROTOCOLS = tuple(EvalProtocol)
+_Mode = TypeVar("_Mode", bound=StrEnum)
 
 
 @dataclass(frozen=True)
 class EvalConfig:
     """Evaluation settings (a pipeline's ``evaluation:`` section overrides them)."""
 
-    protocol: str = "honest"  # or "publisher" (see morpinet_data.evaluation.evaluate)
-    heading: str = "fusion"  # or "madgwick"
+    # A mode given as its string (YAML, CLI) becomes its member in __post_init__.
+    protocol: EvalProtocol = EvalProtocol.HONEST  # see morpinet_data.evaluation.evaluate
+    heading: HeadingFilter = HeadingFilter.FUSION
     # "training": each IMU's gyro z bias from the training split (nav.calibration) is
     # removed before the heading filter (honest protocol only); "none": raw gyro.
-    gyro_bias: str = "none"
+    gyro_bias: GyroBiasSource = GyroBiasSource.NONE
     lookahead_windows: int = 1
     level_samples: int = 24
     ins_static_s: float = 3.0
@@ -157,18 +201,29 @@ class EvalConfig:
     rate_hz: float = 120.0
 
     def __post_init__(self) -> None:
-        if self.heading not in ("fusion", "madgwick"):
-            raise ValueError(f"heading {self.heading!r}: expected fusion or madgwick")
+        heading = self._mode("heading", HeadingFilter)
         if self.lookahead_windows not in (0, 1):
             raise ValueError("lookahead_windows must be 0 or 1")
-        if self.gyro_bias not in ("none", "training"):
-            raise ValueError(f"gyro_bias {self.gyro_bias!r}: expected none or training")
-        if self.protocol == "publisher" and self.gyro_bias != "none":
+        gyro_bias = self._mode("gyro_bias", GyroBiasSource)
+        if self.protocol == EvalProtocol.PUBLISHER and gyro_bias is not GyroBiasSource.NONE:
             raise ValueError("protocol publisher: gyro_bias must be none")
-        if self.protocol not in PROTOCOLS:
-            raise ValueError(f"protocol {self.protocol!r}: expected honest or publisher")
-        if self.protocol == "publisher" and (self.heading, self.lookahead_windows) != ("fusion", 1):
+        protocol = self._mode("protocol", EvalProtocol)
+        publisher_heading = (HeadingFilter.FUSION, 1)
+        if (
+            protocol is EvalProtocol.PUBLISHER
+            and (heading, self.lookahead_windows) != publisher_heading
+        ):
             raise ValueError("protocol publisher: the publisher's heading is fusion, look-ahead 1")
+
+    def _mode(self, name: str, kind: type[_Mode]) -> _Mode:
+        """Field ``name`` as a member of ``kind`` (set on the frozen record); ValueError if none."""
+        value = getattr(self, name)
+        try:
+            member = kind(value)
+        except ValueError:
+            raise ValueError(f"{name} {value!r}: expected {' or '.join(kind)}") from None
+        object.__setattr__(self, name, member)
+        return member
 
     @classmethod
     def from_pipeline(cls, section: dict[str, Any], **overrides: Any) -> EvalConfig:
@@ -410,6 +465,21 @@ def _schema_problems(doc: Any, pos: dict[_Path, Pos]) -> list[str]:
     return [text for _, text in sorted(items, key=lambda t: t[0])]
 
 
+class _Loader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` that keeps a timestamp which is no real date or time as its text
+    (``2024-13-01``), so the field's own check names its line, column and value."""
+
+
+def _timestamp(loader: _Loader, node: yaml.ScalarNode) -> Any:
+    try:
+        return loader.construct_yaml_timestamp(node)
+    except (ValueError, OverflowError):
+        return str(node.value)
+
+
+_Loader.add_constructor("tag:yaml.org,2002:timestamp", _timestamp)
+
+
 def read_yaml_document(path: Path) -> tuple[bytes, Any, dict[_Path, Pos], list[str]]:
     """The file's bytes, its document, positions and duplicated-key problems.
 
@@ -433,7 +503,7 @@ def read_yaml_document(path: Path) -> tuple[bytes, Any, dict[_Path, Pos], list[s
     try:
         # Parsed once: the positions come from the composed nodes, the document is
         # constructed from the same nodes (what yaml.safe_load does after composing).
-        loader = yaml.SafeLoader(text)
+        loader = _Loader(text)
         try:
             root = loader.get_single_node()
             pos, dups = _positions(root)
@@ -472,6 +542,7 @@ def _recording(
     optional = r.get("optional", False) is True
     missing: str | None = None
     raw_src: RawSource | None = None
+    bag_src: BagSource | None = None
     date = r.get("date") if isinstance(r.get("date"), str) else None
     if date is not None:
         try:
@@ -497,6 +568,20 @@ def _recording(
             if gone:
                 missing = f"missing file(s) {', '.join(gone)}"
         raw_src = RawSource(imu=imus, rtk=rtk, date=date)
+    elif source == "bag":
+        bag_src, missing = _bag_source(r, where, project, data, date, problems)
+    if source != "bag":
+        given = [k for k in _BAG_ONLY if k in r]
+        if given:
+            problems.append(
+                f"{_at(pos, ('recordings', i, given[0]), key=True)}recordings[{i}]: "
+                f"{', '.join(given)} for source bag only (this one is {source})"
+            )
+    elif "rtk" in r:
+        problems.append(
+            f"{_at(pos, ('recordings', i, 'rtk'), key=True)}recordings[{i}].rtk: for source "
+            "raw only; a bag's GNSS is gnss: TOPIC (default: the one there is)"
+        )
     if missing and not optional and check_sources and source == "published":
         if data is not None:  # grouped by text: a wrong root is one problem, not 19
             unpublished.setdefault(missing, []).append((i, rname))
@@ -510,7 +595,41 @@ def _recording(
         note=str(r.get("note", "")),
         raw=raw_src,
         missing=missing if optional else None,
+        bag=bag_src,
     )
+
+
+def _bag_source(
+    r: dict[str, Any],
+    where: str,
+    project: Path,
+    data: Path | None,
+    date: str | None,
+    problems: list[str],
+) -> tuple[BagSource | None, str | None]:
+    """A bag recording's source (the schema checked the types) and why it is missing."""
+    if not isinstance(r.get("bag"), str):
+        return None, None
+    bag = _resolve(r["bag"], project, data, problems, where)
+    missing = None
+    if not bag.exists():
+        missing = f"bag {bag} not found"
+    elif bag.is_dir() and not (bag / "metadata.yaml").exists():
+        missing = f"bag {bag}: no metadata.yaml (not a rosbag2 folder)"
+    elif not bag.is_dir() and bag.suffix not in _BAG_SUFFIXES:
+        missing = f"bag {bag}: expected a rosbag2 folder, .mcap or .db3"
+    imu, mount = r.get("imu") or {}, r.get("mount") or {}
+    rate = r.get("min_imu_rate")
+    src = BagSource(
+        bag=bag,
+        files=_bag_files(bag) if missing is None else (),
+        imu={str(k): str(v) for k, v in imu.items()},
+        gnss=str(r["gnss"]) if isinstance(r.get("gnss"), str) else None,
+        mount={str(k): str(v) for k, v in mount.items()},
+        min_imu_rate=float(rate) if isinstance(rate, (int, float)) else None,
+        date=date,
+    )
+    return src, missing
 
 
 def load_pipeline(
