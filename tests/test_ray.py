@@ -20,16 +20,12 @@ from mcap.reader import make_reader
 ray = pytest.importorskip("ray")
 DecoderFactory = pytest.importorskip("mcap_ros2.decoder").DecoderFactory
 
+from morpinet_data.dataset.handoff import write_published_mcap  # noqa: E402
 from morpinet_data.dataset.pipeline import load_pipeline  # noqa: E402
 from morpinet_data.dataset.windows import WINDOW_SCHEMA, build_dataset  # noqa: E402
 from morpinet_data.ingest.published import load_published  # noqa: E402
-from morpinet_data.mcap.contracts import (  # noqa: E402
-    SCHEMA_SYNCED_IMU,
-    SYNCED_IMU_CHANNELS,
-    decode_synced_imu,
-    read_synced,
-    write_published_mcap,
-)
+from morpinet_data.mcap.contract import SCHEMA_SYNCED_IMU  # noqa: E402
+from morpinet_data.mcap.synced import SYNCED_IMU_CHANNELS, decode_synced_imu, read_synced  # noqa: E402
 from morpinet_data.scale.engine import Engine  # noqa: E402
 
 RAY2 = Engine("ray", jobs=2)

@@ -1,4 +1,4 @@
-"""Atomic file output with fault hygiene (behind :func:`morpinet_data.mcap.io.atomic_output`).
+"""Atomic file output with fault hygiene (the writers' atomic files, e.g. every MCAP's).
 
 A target ``DIR/NAME`` is written to a hidden sibling ``DIR/.NAME.<random>.tmp`` and
 renamed over ``DIR/NAME`` only when the writer finished: a reader never sees a
@@ -21,8 +21,9 @@ import contextlib
 import errno
 import io
 import os
+import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 from morpinet_data.errors import OutputError
@@ -33,10 +34,13 @@ except ImportError:  # pragma: no cover - not POSIX: no locks, no stale-file rem
     fcntl = None  # type: ignore[assignment]
 
 __all__ = [
+    "OutputSet",
     "atomic_output",
     "check_output_paths",
     "make_parent_dirs",
+    "output_set",
     "remove_stale_temporaries",
+    "staged_outputs",
     "temporaries_of",
 ]
 
@@ -177,3 +181,136 @@ def atomic_output(path: Path) -> Iterator[io.BufferedWriter]:
         elif exc.errno == errno.EFBIG:
             reason = f"{reason}: over the file-size limit"
         raise OutputError(path, f"cannot write ({reason}); nothing was written") from None
+
+
+@contextlib.contextmanager
+def staged_outputs(folder: Path, last: Sequence[str] = ()) -> Iterator[Path]:
+    """A hidden staging folder inside ``folder`` for a set of outputs written together.
+
+    The caller writes every output of the set into the yielded folder (with
+    :func:`atomic_output` or any writer); when the block ends without an exception,
+    each file is renamed into ``folder`` (the names in ``last`` after the others, in
+    that order: e.g. the file ``make`` takes for the target); on any exception the
+    staging folder is removed and ``folder`` keeps what it had. Nothing of a failed
+    set is left behind, and no reader sees a file of the set half-written.
+
+    Raises:
+        OutputError: ``folder`` or the staging folder cannot be created.
+    """
+    folder = Path(folder)
+    make_parent_dirs(folder / "x")
+    try:
+        staging = Path(tempfile.mkdtemp(prefix=".staged.", suffix=".tmp", dir=folder))
+    except OSError as exc:
+        raise OutputError(folder, f"cannot create a folder in it ({exc.strerror})") from None
+    try:
+        yield staging
+        names = sorted(n for n in os.listdir(staging) if n not in last)
+        names += [n for n in last if (staging / n).exists()]
+        # Moved in one by one, each previous file kept aside until all are in: a move
+        # that fails (a folder in the way, ...) puts back what the earlier ones replaced.
+        outs = OutputSet([])
+        outs._stagings[folder] = staging
+        outs._staged = {folder / n: staging / n for n in names}
+        try:
+            for name in names:
+                outs.publish(folder / name)
+            outs._commit()
+        except BaseException:
+            outs._undo()
+            raise
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+
+
+class OutputSet:
+    """Files in any folders written as one set: see :func:`output_set`."""
+
+    def __init__(self, targets: Sequence[Path]) -> None:
+        self._staged: dict[Path, Path] = {}
+        self._stagings: dict[Path, Path] = {}
+        self._published: list[tuple[Path, Path | None]] = []  # (target, backup of the old)
+        for target in map(Path, targets):
+            make_parent_dirs(target)
+            folder = target.parent
+            if folder not in self._stagings:
+                try:
+                    made = tempfile.mkdtemp(prefix=".staged.", suffix=".tmp", dir=folder)
+                except OSError as exc:
+                    raise OutputError(
+                        target, f"cannot create a folder in {folder} ({exc.strerror})"
+                    ) from None
+                self._stagings[folder] = Path(made)
+            self._staged[target] = self._stagings[folder] / target.name
+
+    def path(self, target: Path) -> Path:
+        """Where to write ``target`` (a hidden staging folder beside it)."""
+        return self._staged[Path(target)]
+
+    def publish(self, target: Path) -> None:
+        """Rename ``target`` into place now (e.g. a later output records where it lies);
+        undone, the previous file restored, if the set fails."""
+        target = Path(target)
+        staged = self._staged.pop(target)
+        backup: Path | None = None
+        if target.is_dir() and not target.is_symlink():
+            raise OutputError(target, "is a folder, expected a file name; nothing was moved in")
+        try:
+            if target.exists():
+                backup = target.parent / f".{target.name}.{os.urandom(4).hex()}.old"
+                try:
+                    os.link(target, backup)  # the old file stays in place until replaced
+                except OSError:
+                    os.replace(target, backup)
+            os.replace(staged, target)
+        except OSError as exc:
+            if backup is not None and not target.exists():
+                os.replace(backup, target)
+            raise OutputError(target, f"cannot move the output in ({exc.strerror})") from None
+        self._published.append((target, backup))
+
+    def _commit(self) -> None:
+        for target in list(self._staged):
+            if self._staged[target].exists():
+                self.publish(target)
+        for _, backup in self._published:
+            if backup is not None:
+                with contextlib.suppress(FileNotFoundError):
+                    os.unlink(backup)
+
+    def _undo(self) -> None:
+        for target, backup in reversed(self._published):
+            with contextlib.suppress(OSError):
+                if backup is not None:
+                    os.replace(backup, target)
+                else:
+                    os.unlink(target)
+
+    def _clean(self) -> None:
+        for staging in self._stagings.values():
+            shutil.rmtree(staging, ignore_errors=True)
+
+
+@contextlib.contextmanager
+def output_set(targets: Sequence[Path]) -> Iterator[OutputSet]:
+    """Write several files, in any folders, as one set: all of them or none.
+
+    Each target is written to ``outs.path(target)``, in a hidden staging folder
+    beside it (with :func:`atomic_output` or any writer). When the block ends without
+    an exception every written file is renamed into place; on any exception none is,
+    and a target already published early (:meth:`OutputSet.publish`) gets its
+    previous file back (or is removed). A reader never sees a half-written file.
+
+    Raises:
+        OutputError: a folder cannot be created or an output cannot be moved in.
+    """
+    outs = OutputSet(targets)
+    try:
+        try:
+            yield outs
+            outs._commit()
+        except BaseException:
+            outs._undo()
+            raise
+    finally:
+        outs._clean()

@@ -40,6 +40,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Generic, TypeVar
 
+from morpinet_data.core.digest import RECORDED_AS
 from morpinet_data.errors import InputFormatError, MorpinetError
 
 __all__ = [
@@ -51,7 +52,6 @@ __all__ = [
     "require_ray",
     "run_job",
     "uri_exists",
-    "usable_cpus",
 ]
 
 log = logging.getLogger(__name__)
@@ -138,6 +138,10 @@ def init_ray(engine: Engine) -> Any:
     if ray.is_initialized():
         return ray
     address = engine.address or os.environ.get("RAY_ADDRESS") or None
+    if not logging.getLogger().isEnabledFor(logging.INFO):
+        # Ray's own notices at start-up ("Token authentication is enabled ...") go to
+        # the "ray" logger's handler: kept off stderr unless -v (the root logs INFO).
+        logging.getLogger("ray").setLevel(logging.ERROR)
     kwargs: dict[str, Any] = {
         "include_dashboard": False,
         "log_to_driver": False,
@@ -254,6 +258,15 @@ def _upload(source: Path, uri: str) -> None:
         raise MorpinetError(f"cannot write ({exc})", path=uri) from None
 
 
+def _remove(uri: str) -> None:
+    """Delete an uploaded file, best effort (the upload of its set failed)."""
+    filesystem, path = _resolve(uri)
+    try:
+        filesystem.delete_file(path)
+    except OSError:
+        log.warning("%s: could not remove after a failed upload", uri)
+
+
 @dataclass(frozen=True)
 class Job(Generic[T]):
     """One task whose files the engine places: ``stage(args, paths)``.
@@ -284,6 +297,7 @@ def _placed(job: Job[Any]) -> Iterator[dict[str, Path]]:
                         scratch = Path(tempfile.mkdtemp(prefix="morpinet-task-"))
                     local = scratch / kind / name / Path(str(uri).rsplit("/", 1)[-1])
                     local.parent.mkdir(parents=True)
+                    RECORDED_AS[str(local)] = str(uri)  # provenance names the URI
                     if kind == "in":
                         _download(str(uri), local)
                     else:
@@ -298,11 +312,20 @@ def _placed(job: Job[Any]) -> Iterator[dict[str, Path]]:
             if exc.path in uri_of:
                 raise InputFormatError(uri_of[exc.path], exc.line, exc.reason) from None
             raise
-        for local, uri in uploads:
-            if local.exists():
-                _upload(local, uri)
+        done: list[str] = []
+        try:
+            for local, uri in uploads:
+                if local.exists():
+                    _upload(local, uri)
+                    done.append(uri)
+        except BaseException:  # the task's outputs are one set: none of a failed upload
+            for uri in done:
+                _remove(uri)
+            raise
     finally:
         if scratch is not None:
+            for copy in [k for k in RECORDED_AS if k.startswith(f"{scratch}/")]:
+                del RECORDED_AS[copy]
             shutil.rmtree(scratch, ignore_errors=True)
 
 
@@ -310,9 +333,3 @@ def run_job(stage: Callable[[T, Mapping[str, Path]], R], job: Job[T]) -> R:
     """Run ``stage(job.args, local_paths)`` with inputs fetched and outputs published."""
     with _placed(job) as paths:
         return stage(job.args, paths)
-
-
-def usable_cpus(at_most: int) -> int:
-    """CPUs this process may run on (its affinity where the OS has one), capped at ``at_most``."""
-    n = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-    return max(1, min(n, at_most))

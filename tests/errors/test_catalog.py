@@ -39,6 +39,7 @@ VERBS = (
     "inspect",
     "navigate",
     "ingest-sync",
+    "export-bag",
 )
 
 
@@ -1536,6 +1537,29 @@ def _(c: Ctx) -> Case:
     return Case(_navigate(c, c.real.synced_mcap, m), ["dnet.onnx", "not a D-Net export"])
 
 
+def _export_bag(c: Ctx, source: Path, *extra: object) -> list[object]:
+    pytest.importorskip("rosbags")
+    return ["export-bag", source, "--out", c.d / "bag", *extra]
+
+
+@case("export-bag", "raw mcap given")
+def _(c: Ctx) -> Case:
+    return Case(_export_bag(c, c.real.raw_mcap), ["g.mcap", "neither a synced MCAP nor a results"])
+
+
+@case("export-bag", "synced mcap truncated")
+def _(c: Ctx) -> Case:
+    p = _mutate_bytes(c.real.synced_mcap, c.d / "s.mcap", "truncate")
+    return Case(_export_bag(c, p), ["s.mcap"])
+
+
+@case("export-bag", "out is a folder of other files")
+def _(c: Ctx) -> Case:
+    (c.d / "bag").mkdir()
+    (c.d / "bag" / "notes.txt").write_text("field notes\n")
+    return Case(_export_bag(c, c.real.synced_mcap), ["bag", "not a rosbag2 folder"])
+
+
 def _manifest(c: Ctx, text: bytes) -> list[object]:
     (c.d / "m.yaml").write_bytes(text)
     return ["ingest-sync", c.d / "m.yaml", "--out-dir", c.d / "out"]
@@ -1564,7 +1588,9 @@ def _(c: Ctx) -> Case:
 @case("ingest-sync", "manifest date out of range")
 def _(c: Ctx) -> Case:
     args = _manifest(c, _sample_manifest("    date: 2024-13-45\n"))
-    return Case(args, ["m.yaml", "month must be in 1..12"])
+    return Case(
+        args, ["m.yaml:5:11: recordings[0].date: found '2024-13-45'", "month must be in 1..12"]
+    )
 
 
 @case("ingest-sync", "manifest key given twice")
@@ -1576,6 +1602,128 @@ def _(c: Ctx) -> Case:
 def _(c: Ctx) -> Case:
     text = _sample_manifest().replace(b"raw_imu_g_4.csv.gz", b"nope_4.csv")
     return Case(_manifest(c, text), ["m.yaml", "nope_4.csv", "file not found"])
+
+
+# --------------------------------------------------------------------------- an output is an input
+
+_SAME = "is the same file as"
+
+
+@case("ingest-sync", "names x/y and x_y write one file")
+def _(c: Ctx) -> Case:
+    text = _sample_manifest().replace(b"name: g", b"name: x/y") + _sample_manifest()[12:].replace(
+        b"name: g", b"name: x_y"
+    )
+    return Case(
+        _manifest(c, text), ["m.yaml:5:5: recordings[1]: name 'x_y' and recordings[0] 'x/y'"]
+    )
+
+
+@case("ingest", "out is a hard link of an export")
+def _(c: Ctx) -> Case:
+    csv = shutil.copy(c.real.small_csv, c.d / "raw_imu_g_4.csv")
+    os.link(csv, c.d / "out.mcap")
+    args = ["ingest", "--imu", csv, "--rtk", c.real.pos, "--out", c.d / "out.mcap"]
+    return Case(args, ["out.mcap: --out", f"{_SAME} the IMU export", "(a hard link of it)"])
+
+
+@case("ingest", "duplicate imu id before a broken rtk log")
+def _(c: Ctx) -> Case:
+    rtk = _nmea(c, ["$GPGGA,garbage"])
+    args = ["ingest", "--imu", c.real.csv4, "--imu", f"4={c.real.csv5}", "--rtk", rtk]
+    return Case([*args, "--out", c.d / "out.mcap"], ["raw_imu_g_5.csv.gz", "same IMU id '4'"])
+
+
+@case("sync", "out is the raw mcap")
+def _(c: Ctx) -> Case:
+    raw = shutil.copy(c.real.raw_mcap, c.d / "R.mcap")
+    return Case(["sync", raw, "--out", raw], ["R.mcap: --out", f"{_SAME} the raw MCAP"])
+
+
+@case("sync", "out is a symbolic link to the raw mcap")
+def _(c: Ctx) -> Case:
+    raw = shutil.copy(c.real.raw_mcap, c.d / "R.mcap")
+    (c.d / "L.mcap").symlink_to(raw)
+    return Case(
+        ["sync", raw, "--out", c.d / "L.mcap"], ["L.mcap: --out", "(a symbolic link to it)"]
+    )
+
+
+@case("sync", "report and plot are one file")
+def _(c: Ctx) -> Case:
+    (c.d / "x.json").write_text("{}\n")
+    os.link(c.d / "x.json", c.d / "x.png")
+    args = ["sync", c.real.raw_mcap, "--out", c.d / "s.mcap", "--report", c.d / "x.json"]
+    return Case([*args, "--plot", c.d / "x.png"], ["x.json: --report and --plot", "are one file"])
+
+
+@case("navigate", "out is the synced mcap")
+def _(c: Ctx) -> Case:
+    synced = shutil.copy(c.real.synced_mcap, c.d / "n.mcap")
+    return Case(_navigate(c, synced), ["n.mcap: --out", f"{_SAME} the synced MCAP"])
+
+
+@case("windows", "out replaces the folder of the synced mcaps")
+def _(c: Ctx) -> Case:
+    p = _sample_pipeline(c, lambda t: t.replace("name: sample", "name: s2"))
+    (c.d / "build" / "mcap" / "synced").mkdir(parents=True)
+    shutil.copy(c.real.synced_mcap, c.d / "build" / "mcap" / "synced" / "g.mcap")
+    args = ["windows", p, "--build", c.d / "build", "--out", c.d / "build" / "mcap"]
+    return Case(args, ["mcap: --out would replace the folder holding the synced MCAP of 'g'"])
+
+
+@case("windows", "pipeline date that is no day")
+def _(c: Ctx) -> Case:
+    p = _sample_pipeline(
+        c, lambda t: t.replace("    split: test\n", "    split: test\n    date: 2024-02-30\n", 1)
+    )
+    return Case(["windows", p], ["p.yaml:", "recordings[0].date: found '2024-02-30'", "real date"])
+
+
+@case("evaluate", "out is the folder of the synced mcaps")
+def _(c: Ctx) -> Case:
+    from realfiles import REPO
+
+    p = _sample_pipeline(c, lambda t: t.replace("name: sample", "name: s2"))
+    synced = c.d / "build" / "mcap" / "synced"
+    synced.mkdir(parents=True)
+    shutil.copy(c.real.synced_mcap, synced / "g.mcap")
+    args = ["evaluate", p, "--model", REPO / "models" / "paper", "--build", c.d / "build"]
+    return Case(
+        [*args, "--out", synced], ["g.mcap: the results MCAP of 'g'", f"{_SAME} the synced MCAP"]
+    )
+
+
+@case("export-onnx", "out is a hard link of the weights")
+def _(c: Ctx) -> Case:
+    from realfiles import REPO
+
+    w = shutil.copy(REPO / "models" / "paper" / "weights.pt", c.d / "w.pth")
+    os.link(w, c.d / "w.onnx")
+    args = ["export-onnx", "--weights", w, "--out", c.d / "w.onnx"]
+    return Case(args, ["w.onnx: --out", f"{_SAME} the weights", "(a hard link of it)"])
+
+
+@case("export-bag", "out holds the source")
+def _(c: Ctx) -> Case:
+    pytest.importorskip("rosbags")
+    (c.d / "bag").mkdir()
+    (c.d / "bag" / "metadata.yaml").write_text("rosbag2_bagfile_information: {}\n")
+    src = shutil.copy(c.real.synced_mcap, c.d / "bag" / "s.mcap")
+    return Case(["export-bag", src, "--out", c.d / "bag"], ["bag: --out would replace the folder"])
+
+
+@case("import-published", "out is a hard link of an array")
+def _(c: Ctx) -> Case:
+    c.need_public()
+    assert c.real.data_root is not None
+    root = _root_copy(c)
+    array = root / "dataset/syncdata/morpi_train/imu/IMU_j.npy"
+    real = array.resolve()
+    array.unlink()  # a copy of its own (a hard link to the shared file is not made)
+    shutil.copy(real, array)
+    os.link(array, c.d / "j.mcap")
+    return Case(_import_one(root, "morpi_train/j", c.d / "j.mcap"), ["j.mcap: --out", _SAME])
 
 
 # --------------------------------------------------------------------------- the tests
@@ -1620,7 +1768,7 @@ def test_sync_reads_through_a_corrupt_message_index(real: Real, tmp_path: Path) 
     sync gives the same synced recording as from the intact file (every array and the
     sync report; only the input's recorded sha256 differs). Until the reader checked what
     the index locates, this ended in an error, or for some bytes a crash."""
-    from morpinet_data.mcap.contracts import read_synced
+    from morpinet_data.mcap.synced import read_synced
 
     p = _corrupt_record(real.raw_mcap, tmp_path / "g.mcap", 0x07)
     assert p.read_bytes() != real.raw_mcap.read_bytes()
