@@ -76,7 +76,7 @@ bench: $(STAMP)  ## speed benchmarks -> $(BUILD)/bench/bench.json
 # installed on first use), strict: a broken link or anchor, a page missing from the nav or
 # a docstring mkdocstrings cannot read fails. The performance page's tables come from
 # $(BUILD)/bench/bench.json (scripts/bench_table.py; "no bench run yet" without one).
-.PHONY: docs test-docs-slow
+.PHONY: docs test-docs-slow test-docs-long
 DOCS_INSTALLED := $(VENV)/.docs-installed
 $(DOCS_INSTALLED): pyproject.toml | $(STAMP)
 	$(PY) -m pip install -q -e '.[docs]'
@@ -86,8 +86,11 @@ docs: $(DOCS_INSTALLED)  ## the documentation site: mkdocs build --strict -> $(B
 
 # The documented commands marked slow (the public dataset's paper pipeline, full training);
 # make test runs the others (tests/docs).
-test-docs-slow: $(STAMP)  ## the slow documented commands of README.md and docs/ (paper pipeline, training)
+test-docs-slow: $(STAMP)  ## the slow documented commands of README.md and docs/ (paper pipeline)
 	$(PY) -m pytest -q tests/docs -m docs_slow
+# The long ones: full training of the paper recipe and the benchmarks (tens of minutes).
+test-docs-long: $(STAMP)  ## the long documented commands (full training, make bench)
+	$(PY) -m pytest -q tests/docs -m docs_long
 
 # --- the pipeline's own rules (ingest, import, windows), generated from its YAML ---
 # `morpinet-data plan` writes one rule per stage with real file targets; make

@@ -1,8 +1,10 @@
-"""The documented commands of the slow group run only when asked for.
+"""The documented commands of the slow and long groups run only when asked for.
 
-Blocks marked ``<!-- docs: slow -->`` (the public dataset's paper pipeline, full
-training) carry the ``docs_slow`` marker; they are deselected unless the run selects
-them by marker (``pytest -m docs_slow``, which ``make test-docs-slow`` does).
+Blocks marked ``<!-- docs: slow -->`` (the public dataset's paper pipeline) carry the
+``docs_slow`` marker, blocks marked ``<!-- docs: long -->`` (full training, the
+benchmarks) ``docs_long``; each group is deselected unless the run selects it by marker
+(``pytest -m docs_slow``: ``make test-docs-slow``; ``-m docs_long``: ``make
+test-docs-long``).
 """
 
 from __future__ import annotations
@@ -11,9 +13,11 @@ import pytest
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    if "docs_slow" in (config.getoption("markexpr", "") or ""):
-        return
-    slow = [it for it in items if it.get_closest_marker("docs_slow") is not None]
-    if slow:
-        config.hook.pytest_deselected(items=slow)
-        items[:] = [it for it in items if it.get_closest_marker("docs_slow") is None]
+    asked = config.getoption("markexpr", "") or ""
+    for group in ("docs_slow", "docs_long"):
+        if group in asked:
+            continue
+        out = [it for it in items if it.get_closest_marker(group) is not None]
+        if out:
+            config.hook.pytest_deselected(items=out)
+            items[:] = [it for it in items if it.get_closest_marker(group) is None]

@@ -8,7 +8,9 @@ that:
 * ``<!-- docs: skip (reason) -->``: not run; the reason is required (an S3 bucket, a
   ROS install, the test suite itself);
 * ``<!-- docs: slow -->``: run only by ``make test-docs-slow`` (the public dataset's
-  paper pipeline, full training);
+  paper pipeline: minutes);
+* ``<!-- docs: long -->``: run only by ``make test-docs-long`` (full training, the
+  benchmarks: tens of minutes on 2 cores);
 * ``<!-- docs: file PATH -->``: any block: its text is written to ``PATH`` in the
   page's working folder when the page reaches it (a pipeline a later command reads).
 
@@ -37,7 +39,7 @@ class FenceError(ValueError):
 class Block:
     """One fenced block of a page: where it is, what it is, and how the tests treat it.
 
-    ``mode``: ``run`` (a command block of the fast group), ``slow``, ``skip`` or
+    ``mode``: ``run`` (a command block of the fast group), ``slow``, ``long``, ``skip`` or
     ``file`` (written to ``path``); ``other`` for blocks that are not commands (text,
     YAML, tables of output) and carry no marker.
     """
@@ -80,15 +82,16 @@ def _marker(lines: list[str], fence_index: int, where: str) -> tuple[str, str, s
     if m is None:
         return "", "", ""
     body = m.group("body")
-    if body == "slow" or body.startswith("slow "):
-        return "slow", body[4:].strip(" ()"), ""
+    for group in ("slow", "long"):
+        if body == group or body.startswith(f"{group} "):
+            return group, body[len(group) :].strip(" ()"), ""
     if s := _SKIP.match(body):
         return "skip", s.group("reason").strip(), ""
     if f := _FILE.match(body):
         return "file", "", f.group("path")
     raise FenceError(
         f"{where}:{i + 1}: unknown docs marker {body!r}, expected 'skip (reason)', "
-        "'slow' or 'file PATH'"
+        "'slow', 'long' or 'file PATH'"
     )
 
 
@@ -117,7 +120,7 @@ def parse(text: str, page: str) -> list[Block]:
         mode, reason, path = _marker(lines, start, page)
         if not mode:
             mode = "run" if lang in RUN_LANGS else "other"
-        elif mode in ("slow", "skip") and lang not in RUN_LANGS:
+        elif mode in ("slow", "long", "skip") and lang not in RUN_LANGS:
             raise FenceError(f"{page}:{start + 1}: a '{mode}' marker on a {lang or 'plain'} block")
         blocks.append(Block(page, start + 1, lang, "\n".join(body) + "\n", mode, reason, path))
     return blocks

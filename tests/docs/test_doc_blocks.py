@@ -10,7 +10,8 @@ with the venv's interpreter. The package imported is the checkout's (the editabl
 install), never a copy.
 
 Markers (see ``fences.py``): ``skip (reason)`` is not run, ``slow`` only by
-``make test-docs-slow`` (``pytest -m docs_slow``).
+``make test-docs-slow`` (``pytest -m docs_slow``), ``long`` only by ``make test-docs-long``
+(``pytest -m docs_long``).
 """
 
 from __future__ import annotations
@@ -44,7 +45,7 @@ FAST_TIMEOUT_S = 600
 SLOW_TIMEOUT_S = 3 * 3600
 _MAKE_ENV = ("MAKEFLAGS", "MFLAGS", "MAKELEVEL", "MAKEOVERRIDES", "MAKE_TERMOUT", "MAKE_TERMERR")
 
-BLOCKS = [b for b in fences.all_blocks(REPO) if b.mode in ("run", "slow", "file")]
+BLOCKS = [b for b in fences.all_blocks(REPO) if b.mode in ("run", "slow", "long", "file")]
 
 
 def _data_root() -> Path:
@@ -108,7 +109,7 @@ def _env(work: Path) -> dict[str, str]:
 def _params() -> list[object]:
     out = []
     for b in BLOCKS:
-        marks = [pytest.mark.docs_slow] if b.mode == "slow" else []
+        marks = {"slow": [pytest.mark.docs_slow], "long": [pytest.mark.docs_long]}.get(b.mode, [])
         out.append(pytest.param(b, id=f"{b.id}-{b.mode}", marks=marks))
     return out
 
@@ -123,9 +124,9 @@ def test_documented_block_runs(block: fences.Block, workdir_for: Callable[[str],
         target.write_text(block.code, encoding="utf-8")
         assert target.read_text(encoding="utf-8") == block.code
         return
-    if block.mode == "slow" and not _data_root().is_dir():
+    if block.mode in ("slow", "long") and not _data_root().is_dir():
         pytest.skip(f"needs the public dataset at {_data_root()}")
-    timeout = SLOW_TIMEOUT_S if block.mode == "slow" else FAST_TIMEOUT_S
+    timeout = SLOW_TIMEOUT_S if block.mode in ("slow", "long") else FAST_TIMEOUT_S
     script = block.script()
     if block.lang == "python":
         path = work.parent / f"block_{block.line}.py"
