@@ -31,7 +31,8 @@ Output (the results MCAP's schemas): ``/tf`` (enu -> ned), ``/morpinet/<ID>/pose
 (``foxglove.PoseInFrame`` in ``ned``), ``/morpinet/<ID>/fix`` (``foxglove.LocationFix``,
 when the NED origin is known) and ``/navigate/<ID>`` (``morpinet.NavWindow``: distance,
 heading, position, latency), written by the reference ``mcap`` streaming writer
-(chunked, CRCs, summary), so output memory is bounded too.
+(chunked, CRCs, summary), so output memory is bounded too
+(:mod:`morpinet_data.evaluation.stream_output`).
 """
 
 from __future__ import annotations
@@ -44,7 +45,7 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -55,12 +56,12 @@ from morpinet_data.core.rates import SAMPLES_PER_EPOCH
 from morpinet_data.dataset.pipeline import EvalConfig, WindowConfig
 from morpinet_data.errors import InputFormatError, error_detail
 from morpinet_data.evaluation.protocols import predict_distances, static_block
-from morpinet_data.mcap.foxglove import (
-    frame_transform,
-    pose_in_frame,
-    schema_bytes,
-    yaw_quaternion_ned,
+from morpinet_data.evaluation.stream_output import (
+    NAV_WINDOW_SCHEMA,
+    OUTPUT_CHUNK_BYTES,
+    PoseStreamWriter,
 )
+from morpinet_data.mcap.foxglove import frame_transform
 from morpinet_data.mcap.names import IMU_TOPIC_PREFIX, TOPIC_RTK_NED
 from morpinet_data.mcap.reader import McapContents, read_mcap
 from morpinet_data.mcap.synced import SYNCED_IMU_CHANNELS
@@ -72,9 +73,6 @@ from morpinet_data.nav.heading import (
     level_quaternion_ned,
 )
 
-if TYPE_CHECKING:
-    from mcap.writer import Writer
-
 __all__ = [
     "NAV_WINDOW_SCHEMA",
     "NavigateConfig",
@@ -85,28 +83,6 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 Array = npt.NDArray[np.float64]
-NAV_WINDOW = "morpinet.NavWindow"
-OUTPUT_CHUNK_BYTES = 1 << 18
-_NUM = {"type": "number"}
-NAV_WINDOW_SCHEMA: dict[str, Any] = {
-    "$schema": "https://json-schema.org/draft/2020-12/schema",
-    "title": NAV_WINDOW,
-    "description": "One streamed navigation window (0.2 s): D-Net distance, causal heading "
-    "(rad, atan2(dN, dE): from East toward North), position East/North (m) about the first "
-    "window's start, and the wall-clock latency of the window on the machine that ran it.",
-    "type": "object",
-    "properties": {
-        "window": {"type": "integer", "minimum": 0},
-        "start_epoch": {"type": "integer", "minimum": 0},
-        "distance_m": _NUM,
-        "heading_rad": _NUM,
-        "east_m": _NUM,
-        "north_m": _NUM,
-        "latency_us": _NUM,
-    },
-    "required": ["window", "start_epoch", "distance_m", "heading_rad", "east_m", "north_m"],
-    "additionalProperties": False,
-}
 
 
 @dataclass(frozen=True)
@@ -464,58 +440,6 @@ class _Schedule:
         return k, float(np.mod(np.arctan2(d_gt[0], d_gt[1]), 2 * np.pi))
 
 
-class _Output:
-    """The results channels on the streaming writer: ``/tf`` and, per IMU, pose, fix, window."""
-
-    def __init__(self, w: Writer, ids: list[str], origin: dict[str, Any] | None) -> None:
-        from morpinet_data.core.schema_files import load_schema
-
-        fix_schema = json.dumps(load_schema("foxglove.LocationFix"), separators=(",", ":"))
-        sid = {
-            name: w.register_schema(name, "jsonschema", data)
-            for name, data in (
-                ("foxglove.FrameTransform", schema_bytes("foxglove.FrameTransform")),
-                ("foxglove.PoseInFrame", schema_bytes("foxglove.PoseInFrame")),
-                ("foxglove.LocationFix", fix_schema.encode()),
-                (NAV_WINDOW, json.dumps(NAV_WINDOW_SCHEMA, separators=(",", ":")).encode()),
-            )
-        }
-        self.w = w
-        self.origin = origin
-        self.tf = w.register_channel("/tf", "json", sid["foxglove.FrameTransform"])
-        self.pose = {
-            i: w.register_channel(
-                f"/morpinet/{i}/pose", "json", sid["foxglove.PoseInFrame"], {"frame": "ned"}
-            )
-            for i in ids
-        }
-        self.fix = (
-            {
-                i: w.register_channel(f"/morpinet/{i}/fix", "json", sid["foxglove.LocationFix"])
-                for i in ids
-            }
-            if origin is not None
-            else {}
-        )
-        self.win = {i: w.register_channel(f"/navigate/{i}", "json", sid[NAV_WINDOW]) for i in ids}
-
-    def add(self, channel: int, log_time: int, data: bytes) -> None:
-        """One message, published at its log time."""
-        self.w.add_message(channel, log_time, data, log_time)
-
-    def position(self, i: str, log_time: int, ned_m: Array, psi: float) -> None:
-        """IMU ``i``'s pose (and fix, with a geodetic origin) at NED ``ned_m`` (m), heading ``psi``."""
-        from morpinet_data.evaluation.results_mcap import location_fixes
-
-        q = yaw_quaternion_ned(np.array([psi]))[0]
-        self.add(self.pose[i], log_time, pose_in_frame(log_time, np.array([*ned_m[:2], 0.0]), q))
-        if self.origin is not None:
-            fix = location_fixes(
-                np.array([log_time]), ned_m[None], self.origin, f"morpinet/{i}", None
-            )
-            self.add(self.fix[i], log_time, fix[0])
-
-
 @dataclass
 class _Tally:
     """What a run counts: messages, the filter's per-sample cost, window latencies, tracks."""
@@ -546,7 +470,7 @@ def _window_step(
     ned_start: Array,
     log_time: int,
     predict: Callable[[Array], float],
-    output: _Output,
+    output: PoseStreamWriter,
     tally: _Tally,
 ) -> None:
     """Navigate IMU ``i``'s window ``due`` = (start epoch, GT heading) and write its messages."""
@@ -610,7 +534,7 @@ def navigate(
         # Chunks of 256 KiB: the writer's buffer (and so the output's memory) stays that size.
         w = Writer(f, compression=CompressionType.ZSTD, chunk_size=OUTPUT_CHUNK_BYTES)
         w.start(profile="", library="morpinet-data navigate")
-        output = _Output(w, ids, origin)
+        output = PoseStreamWriter(w, ids, origin)
         for topic, log_time, msg in _messages(synced_path, {*imu_topics, TOPIC_RTK_NED}):
             tally.messages += 1
             _check_fields(synced_path, topic, msg)

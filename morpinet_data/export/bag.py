@@ -44,6 +44,7 @@ TF_TYPE = "tf2_msgs/msg/TFMessage"
 SYNCED_IMU_TYPE = "morpinet_msgs/msg/SyncedImu"
 _STATUS = {"fixed": 2, "float": 2, "dgps": 1, "single": 0, "none": -1}
 _SIGMA_M = {"fixed": 0.02, "float": 0.3, "dgps": 1.0, "single": 3.0, "none": 100.0}
+_Streams = dict[str, tuple[str, list[tuple[int, bytes]]]]  # topic -> (type, [(log ns, CDR)])
 
 
 @dataclass(frozen=True)
@@ -173,9 +174,7 @@ def _ned_to_enu(n: float, e: float, d: float) -> tuple[float, float, float]:
     return e, n, -d
 
 
-def _gt_streams(
-    src: _Source, mk: _Messages, out: dict[str, tuple[str, list[tuple[int, bytes]]]]
-) -> None:
+def _gt_streams(src: _Source, mk: _Messages, out: _Streams) -> None:
     """From a synced MCAP's ``/rtk/ned``: ``/gt/pose``, ``/tf`` and ``/gnss/fix``."""
     rows = [(t, json.loads(b)) for t, b in src.topics["/rtk/ned"]]
     t = np.array([r[0] for r in rows], np.int64)
@@ -214,9 +213,7 @@ def _gt_streams(
         )
 
 
-def _result_poses(
-    src: _Source, mk: _Messages, out: dict[str, tuple[str, list[tuple[int, bytes]]]]
-) -> None:
+def _result_poses(src: _Source, mk: _Messages, out: _Streams) -> None:
     """A results MCAP's ``foxglove.PoseInFrame`` topics (frame ``ned``) as PoseStamped in ``map``."""
     for topic, msgs in src.topics.items():
         if src.schema_name.get(topic) != "foxglove.PoseInFrame":
@@ -268,19 +265,15 @@ def _staged_folder(out: Path) -> Iterator[Path]:
         os.replace(stage, out)
 
 
-def export_bag(source: Path, out: Path, storage: str = "mcap") -> BagExport:
-    """Write ``source`` (a synced or results MCAP) as the rosbag2 folder ``out``.
+def _check_paths(source: Path, out: Path, storage: str) -> None:
+    """The storage is known, ``source`` a file and ``out`` new or an earlier export.
 
     Raises:
-        MorpinetError: an unknown storage, an MCAP of neither kind, rosbags missing.
+        MorpinetError: an unknown storage, or ``out`` a file or a folder of something else.
+        InputFormatError: ``source`` missing.
     """
-    require_rosbags("export-bag")
-    from rosbags.rosbag2 import StoragePlugin, Writer
-    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
-
     if storage not in STORAGES:
         raise MorpinetError(f"--storage {storage!r}: expected {' or '.join(STORAGES)}")
-    source, out = Path(source), Path(out)
     if not source.is_file():
         raise InputFormatError(source, None, "MCAP not found")
     if (
@@ -293,7 +286,14 @@ def export_bag(source: Path, out: Path, storage: str = "mcap") -> BagExport:
             path=out,
         )
     check_output_paths(out, folder=True)
-    src = _read_mcap(source)
+
+
+def _is_results(source: Path, src: _Source) -> bool:
+    """True for a results MCAP, False for a synced one.
+
+    Raises:
+        InputFormatError: an MCAP of neither kind.
+    """
     contract = src.metadata.get("recording", {}).get("contract")
     results = "/gt/pose" in src.topics and "/rtk/ned" not in src.topics
     if contract != "synced" and not results:
@@ -302,14 +302,12 @@ def export_bag(source: Path, out: Path, storage: str = "mcap") -> BagExport:
             None,
             f"neither a synced MCAP nor a results MCAP (recording.contract={contract!r})",
         )
-    store = get_typestore(Stores.ROS2_HUMBLE)
-    imu_topics = sorted(
-        t for t in src.topics if t.startswith("/imu/") and src.schema_name.get(t) == SYNCED_IMU_TYPE
-    )
-    if imu_topics:
-        store.register(get_types_from_msg(src.schema_data[imu_topics[0]].decode(), SYNCED_IMU_TYPE))
-    mk = _Messages(store)
-    streams: dict[str, tuple[str, list[tuple[int, bytes]]]] = {}
+    return results
+
+
+def _imu_streams(src: _Source, imu_topics: list[str], out: _Streams) -> None:
+    """Per synced ``/imu/<ID>``: ``/imu/<ID>/data`` (Imu, FLU ``base_link``) and
+    ``/morpinet/imu/<ID>`` (the SyncedImu messages as they are)."""
     no_cov = np.zeros(9)
     no_cov[0] = -1.0
     for topic in imu_topics:
@@ -328,12 +326,14 @@ def export_bag(source: Path, out: Path, storage: str = "mcap") -> BagExport:
             flu[:, :3],
             np.zeros(9),
         )
-        streams[f"/imu/{imu_id}/data"] = (IMU_TYPE, list(zip(t.tolist(), payloads, strict=True)))
-        streams[f"/morpinet/imu/{imu_id}"] = (SYNCED_IMU_TYPE, list(src.topics[topic]))
-    if results:
-        _result_poses(src, mk, streams)
-    else:
-        _gt_streams(src, mk, streams)
+        out[f"/imu/{imu_id}/data"] = (IMU_TYPE, list(zip(t.tolist(), payloads, strict=True)))
+        out[f"/morpinet/imu/{imu_id}"] = (SYNCED_IMU_TYPE, list(src.topics[topic]))
+
+
+def _write_bag(out: Path, storage: str, store: Any, streams: _Streams) -> None:
+    """The streams, merged by log time, as the rosbag2 folder ``out`` (staged, then renamed)."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
     plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
     with _staged_folder(out) as stage:
         with Writer(stage, version=8, storage_plugin=plugin) as writer:
@@ -356,6 +356,35 @@ def export_bag(source: Path, out: Path, storage: str = "mcap") -> BagExport:
                 f.rename(stage / f"{out.name}{f.suffix}")
         meta = stage / "metadata.yaml"
         meta.write_text(meta.read_text().replace(f"{stage.name}.", f"{out.name}."))
+
+
+def export_bag(source: Path, out: Path, storage: str = "mcap") -> BagExport:
+    """Write ``source`` (a synced or results MCAP) as the rosbag2 folder ``out``.
+
+    Raises:
+        MorpinetError: an unknown storage, an MCAP of neither kind, rosbags missing.
+    """
+    require_rosbags("export-bag")
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    source, out = Path(source), Path(out)
+    _check_paths(source, out, storage)
+    src = _read_mcap(source)
+    results = _is_results(source, src)
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    imu_topics = sorted(
+        t for t in src.topics if t.startswith("/imu/") and src.schema_name.get(t) == SYNCED_IMU_TYPE
+    )
+    if imu_topics:
+        store.register(get_types_from_msg(src.schema_data[imu_topics[0]].decode(), SYNCED_IMU_TYPE))
+    mk = _Messages(store)
+    streams: _Streams = {}
+    _imu_streams(src, imu_topics, streams)
+    if results:
+        _result_poses(src, mk, streams)
+    else:
+        _gt_streams(src, mk, streams)
+    _write_bag(out, storage, store, streams)
     return BagExport(
         out,
         storage,

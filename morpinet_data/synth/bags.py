@@ -59,6 +59,7 @@ LATENCY_NS = 1_000_000
 GNSS_KINDS = ("navsatfix", "sentence", "none")
 _STATUS = {"fixed": 2, "float": 2, "dgps": 1, "single": 0, "none": -1}
 _SIGMA_M = {"fixed": 0.02, "float": 0.3, "dgps": 1.0, "single": 3.0, "none": 100.0}
+_Stream = tuple[str, str, list[tuple[int, bytes]]]  # (topic, type, [(log time ns, CDR)])
 
 
 def _imu_offset_ns(exports: Mapping[str, DotExport], fixes: RtkFixes) -> int:
@@ -170,7 +171,6 @@ def write_recording_bag(
     if gnss not in GNSS_KINDS:
         raise ValueError(f"gnss {gnss!r}: expected one of {', '.join(GNSS_KINDS)}")
     require_rosbags("writing a ROS 2 bag")
-    from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
 
     store = get_typestore(Stores.ROS2_HUMBLE)
@@ -178,43 +178,8 @@ def write_recording_bag(
     if every < 1 or abs(10 / every - gnss_hz) > 1e-9:
         raise ValueError(f"gnss_hz {gnss_hz}: expected 10 / n for a whole n")
     offset = _imu_offset_ns(exports, fixes) if exports else 0
-    streams: list[tuple[str, str, list[tuple[int, bytes]]]] = []
-    no_cov = np.zeros(9)
-    no_cov[0] = -1.0
     anchor = min((int(e.data["device_time_ns"][0]) for e in exports.values()), default=0) + offset
-    for imu_id, e in exports.items():
-        d = e.data
-        t = d["device_time_ns"].to_numpy().astype(np.int64) + offset
-        acc = d.select("accel_x_mps2", "accel_y_mps2", "accel_z_mps2").to_numpy() * FLU_FROM_SENSOR
-        gyr = (
-            np.deg2rad(d.select("gyro_x_dps", "gyro_y_dps", "gyro_z_dps").to_numpy())
-            * FLU_FROM_SENSOR
-        )
-        if abs(imu_hz - 120.0) > 1e-9:
-            _, half = resample_kernel(120.0, imu_hz)
-            g = _grid(anchor, int(t[0]) + half, int(t[-1]) - half, imu_hz)
-            vals = resample_imu(t, np.column_stack([acc, gyr]), g, 120.0, imu_hz)
-            t, acc, gyr = g, vals[:, :3], vals[:, 3:]
-        payloads = imu_cdr(
-            t,
-            f"imu_{imu_id}",
-            np.tile([0.0, 0.0, 0.0, 1.0], (t.size, 1)),
-            no_cov,
-            gyr,
-            np.diag([1e-5] * 3).ravel(),
-            acc,
-            np.diag([1e-3] * 3).ravel(),
-        )
-        ref: Any = store.deserialize_cdr(payloads[0], IMU_TYPE)  # the packer agrees with rosbags
-        if ref.linear_acceleration.z != acc[0, 2] or ref.header.frame_id != f"imu_{imu_id}":
-            raise AssertionError("Imu CDR packing disagrees with rosbags")
-        streams.append(
-            (
-                f"/imu/{imu_id}/data",
-                IMU_TYPE,
-                list(zip((t + LATENCY_NS).tolist(), payloads, strict=True)),
-            )
-        )
+    streams = [_imu_stream(i, e, offset, anchor, imu_hz, store) for i, e in exports.items()]
     if gnss == "navsatfix":
         streams.append(("/gnss/fix", NAVSATFIX_TYPE, _navsatfix(fixes, every, store)))
     elif gnss == "sentence":
@@ -222,10 +187,63 @@ def write_recording_bag(
     if span_s is not None:
         end = int(fixes.data["utc_ns"][0]) + round(span_s * 1e9)
         streams = [(topic, kind, [m for m in msgs if m[0] <= end]) for topic, kind, msgs in streams]
-    plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
+    _write(Path(out), storage, store, streams)
+    return Path(out)
+
+
+def _grid(anchor: int, lo: int, hi: int, hz: float) -> npt.NDArray[np.int64]:
+    k0 = int(np.ceil((lo - anchor) * hz / 1e9))
+    k1 = int(np.floor((hi - anchor) * hz / 1e9))
+    k = np.arange(max(k0, 0), k1 + 1, dtype=np.int64)
+    return anchor + np.rint(k * 1e9 / hz).astype(np.int64)
+
+
+def _imu_stream(
+    imu_id: str, e: DotExport, offset_ns: int, anchor_ns: int, imu_hz: float, store: Any
+) -> _Stream:
+    """One DOT export as ``/imu/<ID>/data`` Imu messages (REP-103, rad/s; resampled to
+    ``imu_hz`` on the grid from ``anchor_ns``), logged :data:`LATENCY_NS` after their stamps."""
+    d = e.data
+    t = d["device_time_ns"].to_numpy().astype(np.int64) + offset_ns
+    acc = d.select("accel_x_mps2", "accel_y_mps2", "accel_z_mps2").to_numpy() * FLU_FROM_SENSOR
+    gyr = (
+        np.deg2rad(d.select("gyro_x_dps", "gyro_y_dps", "gyro_z_dps").to_numpy()) * FLU_FROM_SENSOR
+    )
+    if abs(imu_hz - 120.0) > 1e-9:
+        _, half = resample_kernel(120.0, imu_hz)
+        g = _grid(anchor_ns, int(t[0]) + half, int(t[-1]) - half, imu_hz)
+        vals = resample_imu(t, np.column_stack([acc, gyr]), g, 120.0, imu_hz)
+        t, acc, gyr = g, vals[:, :3], vals[:, 3:]
+    no_cov = np.zeros(9)
+    no_cov[0] = -1.0
+    payloads = imu_cdr(
+        t,
+        f"imu_{imu_id}",
+        np.tile([0.0, 0.0, 0.0, 1.0], (t.size, 1)),
+        no_cov,
+        gyr,
+        np.diag([1e-5] * 3).ravel(),
+        acc,
+        np.diag([1e-3] * 3).ravel(),
+    )
+    ref: Any = store.deserialize_cdr(payloads[0], IMU_TYPE)  # the packer agrees with rosbags
+    if ref.linear_acceleration.z != acc[0, 2] or ref.header.frame_id != f"imu_{imu_id}":
+        raise AssertionError("Imu CDR packing disagrees with rosbags")
+    return (
+        f"/imu/{imu_id}/data",
+        IMU_TYPE,
+        list(zip((t + LATENCY_NS).tolist(), payloads, strict=True)),
+    )
+
+
+def _write(out: Path, storage: str, store: Any, streams: list[_Stream]) -> None:
+    """The streams, merged by log time, as the rosbag2 folder ``out`` (version 8)."""
     import heapq
 
-    with Writer(Path(out), version=8, storage_plugin=plugin) as writer:
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
+    with Writer(out, version=8, storage_plugin=plugin) as writer:
         conns = {
             topic: writer.add_connection(topic, kind, typestore=store) for topic, kind, _ in streams
         }
@@ -235,11 +253,3 @@ def write_recording_bag(
         )
         for when, topic, raw in merged:
             writer.write(conns[topic], when, raw)
-    return Path(out)
-
-
-def _grid(anchor: int, lo: int, hi: int, hz: float) -> npt.NDArray[np.int64]:
-    k0 = int(np.ceil((lo - anchor) * hz / 1e9))
-    k1 = int(np.floor((hi - anchor) * hz / 1e9))
-    k = np.arange(max(k0, 0), k1 + 1, dtype=np.int64)
-    return anchor + np.rint(k * 1e9 / hz).astype(np.int64)
