@@ -14,6 +14,10 @@ that:
 * ``<!-- docs: file PATH -->``: any block: its text is written to ``PATH`` in the
   page's working folder when the page reaches it (a pipeline a later command reads).
 
+A page whose commands need an optional extra says so once, on a line of its own:
+``<!-- docs: page needs MODULE [MODULE ...] -->`` (e.g. ``rosbags``); its blocks skip,
+naming the module, where it is not installed (``make test-min`` has no extras).
+
 In a ``console`` block only the lines after a ``$ `` prompt are commands (a line ending
 in a backslash continues on the next); the rest is output.
 """
@@ -21,7 +25,7 @@ in a backslash continues on the next); the rest is output.
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 RUN_LANGS = {"bash", "sh", "shell", "console", "python"}
@@ -29,6 +33,7 @@ _FENCE = re.compile(r"^(?P<indent>[ \t]*)(?P<ticks>`{3,})(?P<info>[^`]*)$")
 _MARK = re.compile(r"^\s*<!--\s*docs:\s*(?P<body>.*?)\s*-->\s*$")
 _SKIP = re.compile(r"^skip\s*\((?P<reason>[^)]+)\)$")
 _FILE = re.compile(r"^file\s+(?P<path>\S+)$")
+_NEEDS = re.compile(r"^\s*<!--\s*docs:\s*page needs\s+(?P<mods>[\w. ]+?)\s*-->\s*$", re.M)
 
 
 class FenceError(ValueError):
@@ -51,6 +56,7 @@ class Block:
     mode: str
     reason: str = ""
     path: str = ""
+    needs: tuple[str, ...] = ()  # modules the page's commands import (its page needs marker)
 
     @property
     def id(self) -> str:
@@ -79,7 +85,7 @@ def _marker(lines: list[str], fence_index: int, where: str) -> tuple[str, str, s
     while i >= 0 and not lines[i].strip():
         i -= 1
     m = _MARK.match(lines[i]) if i >= 0 else None
-    if m is None:
+    if m is None or m.group("body").startswith("page needs"):
         return "", "", ""
     body = m.group("body")
     for group in ("slow", "long"):
@@ -131,8 +137,15 @@ def pages(repo: Path) -> list[Path]:
     return [repo / "README.md", *sorted((repo / "docs").rglob("*.md"))]
 
 
+def page_needs(text: str) -> tuple[str, ...]:
+    """The modules a page's ``page needs`` markers name, in order."""
+    return tuple(mod for m in _NEEDS.finditer(text) for mod in m.group("mods").split())
+
+
 def all_blocks(repo: Path) -> list[Block]:
     out: list[Block] = []
     for p in pages(repo):
-        out += parse(p.read_text(encoding="utf-8"), p.relative_to(repo).as_posix())
+        text = p.read_text(encoding="utf-8")
+        needs = page_needs(text)
+        out += [replace(b, needs=needs) for b in parse(text, p.relative_to(repo).as_posix())]
     return out

@@ -124,6 +124,8 @@ def test_documented_block_runs(block: fences.Block, workdir_for: Callable[[str],
         target.write_text(block.code, encoding="utf-8")
         assert target.read_text(encoding="utf-8") == block.code
         return
+    for module in block.needs:
+        pytest.importorskip(module, reason=f"{block.page} needs {module} (an optional extra)")
     if block.mode in ("slow", "long") and not _data_root().is_dir():
         pytest.skip(f"needs the public dataset at {_data_root()}")
     timeout = SLOW_TIMEOUT_S if block.mode in ("slow", "long") else FAST_TIMEOUT_S

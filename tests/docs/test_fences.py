@@ -74,3 +74,11 @@ def test_skip_without_reason_and_unknown_markers_are_errors() -> None:
         fences.parse("<!-- docs: slow -->\n```yaml\na: 1\n```\n", "page.md")
     with pytest.raises(fences.FenceError, match=r"page\.md:2: fence not closed"):
         fences.parse("text\n```bash\nls\n", "page.md")
+
+
+def test_a_page_names_the_extras_its_commands_need() -> None:
+    text = "# p\n\n<!-- docs: page needs rosbags moto -->\n\n```bash\necho hi\n```\n"
+    assert fences.page_needs(text) == ("rosbags", "moto")
+    (block,) = fences.parse(text, "p.md")
+    assert block.mode == "run"  # the page marker is not the block's marker
+    assert fences.page_needs("# p\n\n```bash\necho hi\n```\n") == ()
