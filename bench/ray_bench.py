@@ -71,7 +71,7 @@ def _ingest_sync_cost(tmp: Path) -> dict[str, float]:
         {i: str(sample / f"raw_imu_g_{i}.csv.gz") for i in ("4", "5")},
         str(sample / "rtk_g.nmea.gz"),
     )
-    outs = {k: str(tmp / "is" / f"g.{k}") for k in ("raw", "synced", "report")}
+    outs = {k: str(tmp / "is" / f"g.{k}") for k in ("raw", "synced", "report", "stamp")}
     job = Job(rec, {**{f"imu:{i}": p for i, p in rec.imu.items()}, "rtk": rec.rtk}, outs)
     best = cpu = float("inf")
     for _ in range(2):
