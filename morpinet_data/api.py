@@ -21,17 +21,16 @@ terminal and into one log line per step (or per N epochs) otherwise.
 
 from __future__ import annotations
 
-import logging
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from morpinet_data.core.memory import keep_freed_memory
-from morpinet_data.core.paths_guard import check_distinct
+from morpinet_data.core.paths_guard import check_distinct, need_output
 from morpinet_data.errors import MorpinetError, need_file
 from morpinet_data.paths import MODEL_CARD, ONNX, REPORT_MD, WEIGHTS, BuildLayout, slug
-from morpinet_data.records import JSON, DatasetCard, JSONObject, Metrics, ModelCard, SyncReport
+from morpinet_data.records import DatasetCard, JSONObject, Metrics, ModelCard, SyncReport
 
 if TYPE_CHECKING:
     from morpinet_data.dataset.pipeline import Pipeline
@@ -68,8 +67,6 @@ __all__ = [
     "windows",
 ]
 
-log = logging.getLogger(__name__)
-
 ProgressFn = Callable[[int, int, str], None]
 """``progress(done, total, text)``: ``done`` of ``total`` steps (files, recordings, epochs)."""
 
@@ -79,33 +76,27 @@ def _tick(progress: ProgressFn | None, done: int, total: int, text: str) -> None
         progress(done, total, text)
 
 
-def _need_out(path: Path, suffix: str) -> None:
-    if Path(path).suffix != suffix:
-        raise MorpinetError(f"output must end in {suffix}", path=path)
-    if Path(path).is_dir():
-        raise MorpinetError("is a directory", path=path)
+def _ticker(progress: ProgressFn | None) -> ProgressFn:
+    """``progress`` itself, or one that does nothing."""
+    return progress if progress is not None else (lambda done, total, text: None)
 
 
-def _need_torch(verb: str) -> None:
-    try:
-        import torch  # noqa: F401
-    except ImportError:
-        raise MorpinetError(
-            f"{verb} needs torch, which is not installed: pip install torch==2.13.0 "
-            "(the CPU wheel), or pip install 'morpinet-data[torch]'"
-        ) from None
+def _counter(progress: ProgressFn | None, total: int, verb: str) -> Callable[[str], None]:
+    """``step(name)``: one more of ``total`` done, reported as ``"VERB NAME"``."""
+    count = [0]
+
+    def step(name: str) -> None:
+        count[0] += 1
+        _tick(progress, count[0], total, f"{verb} {name}")
+
+    return step
 
 
 def _engine(kind: str, jobs: int) -> Engine | None:
     """``None`` for the default local path, else the engine (ray: checked installed first)."""
-    from morpinet_data.scale.engine import ENGINES, Engine, require_ray
+    from morpinet_data.scale.engine import engine_for
 
-    if kind not in ENGINES:
-        raise MorpinetError(f"--engine {kind!r}: expected {' or '.join(ENGINES)}")
-    if kind == "local":
-        return None
-    require_ray()  # before any work
-    return Engine(kind, jobs)
+    return engine_for(kind, jobs)
 
 
 def _pipeline(pipeline: Path | Pipeline, data: Path | None, check_sources: bool = True) -> Pipeline:
@@ -140,68 +131,16 @@ def ingest(
     The IMU id defaults to the file stem's trailing ``_<n>``; ``date`` (YYYY-MM-DD) is
     for NMEA logs with GGA but no RMC/ZDA. ``recording`` defaults to ``out``'s stem.
     """
-    import re
-
-    from morpinet_data.ingest.dot_csv import read_dot_csv
-    from morpinet_data.ingest.rtk import read_rtk_log
-    from morpinet_data.mcap.raw import EncodedExport, EncodedFixes, encode_export, encode_fixes
     from morpinet_data.scale.raw_ingest import write_encoded_raw_mcap
+    from morpinet_data.scale.raw_inputs import check_dot_inputs, read_encoded_inputs
 
-    specs = [s if isinstance(s, tuple) else (None, Path(s)) for s in imu]
-    if not specs:
-        raise MorpinetError("ingest needs at least one IMU export")
-    for _, p in specs:
-        need_file(p, "IMU export")
-    need_file(Path(rtk), "RTK log")
-    _need_out(Path(out), ".mcap")
-    if date is not None and not re.fullmatch(r"\d{4}-\d{2}-\d{2}", date):
-        raise MorpinetError(f"--date {date!r}: expected YYYY-MM-DD", path=rtk)
-    check_distinct(
-        [*(("the IMU export", p) for _, p in specs), ("the RTK log", rtk)], [("--out", out)]
-    )
-    # The IMU ids come from the names: checked before any file is parsed.
-    from morpinet_data.ingest.dot_csv import imu_id_from_path
-
-    ids = [str(i) if i is not None else imu_id_from_path(Path(p)) for i, p in specs]
-    for k, (imu_id, (_, path)) in enumerate(zip(ids, specs, strict=True)):
-        if imu_id in ids[:k]:
-            first = specs[ids.index(imu_id)][1]
-            raise MorpinetError(
-                f"two exports have the same IMU id {imu_id!r} ({first} and {path}); "
-                "name them as ID=PATH",
-                path=path,
-            )
-    specs = [(i, Path(p)) for i, (_, p) in zip(ids, specs, strict=True)]
-    from concurrent.futures import ThreadPoolExecutor
-
-    from morpinet_data.core.cpus import usable_cpus
-
-    total = len(specs) + 2
-
-    def read_export(path: Path, imu_id: str | None) -> EncodedExport[DotExport]:
-        return encode_export(read_dot_csv(path, imu_id=imu_id))
-
-    def read_fixes() -> EncodedFixes[RtkFixes]:
-        return encode_fixes(read_rtk_log(Path(rtk), date=date))
-
-    # Every export and the RTK log are read at once in threads (the parsers run in
-    # polars and numpy, without the GIL), each encoded into its messages in the thread
-    # that parsed it, as soon as it is parsed; results and the first error come in the
-    # order of the inputs, so messages do not depend on timing.
-    with ThreadPoolExecutor(max_workers=usable_cpus(len(specs) + 1)) as pool:
-        rtk_job = pool.submit(read_fixes)
-        jobs = [pool.submit(read_export, Path(p), i) for i, p in specs]
-        encoded = []
-        for i, ((_, path), job) in enumerate(zip(specs, jobs, strict=True)):
-            _tick(progress, i, total, f"reading {Path(path).name}")
-            encoded.append(job.result())
-        _tick(progress, len(specs), total, f"reading {Path(rtk).name}")
-        rtk_encoded = rtk_job.result()
-    exports, fixes = [e.export for e in encoded], rtk_encoded.fixes
-    _tick(progress, len(specs) + 1, total, f"writing {Path(out).name}")
+    named = check_dot_inputs(imu, rtk, out, date)  # before any parsing
+    total = len(named) + 2
+    encoded, rtk_encoded = read_encoded_inputs(named, Path(rtk), date, _ticker(progress))
+    _tick(progress, len(named) + 1, total, f"writing {Path(out).name}")
     write_encoded_raw_mcap(Path(out), recording or Path(out).stem, encoded, rtk_encoded)
     _tick(progress, total, total, "done")
-    return IngestResult(out=Path(out), exports=exports, fixes=fixes)
+    return IngestResult(out=Path(out), exports=[e.export for e in encoded], fixes=rtk_encoded.fixes)
 
 
 def ingest_bag(
@@ -226,38 +165,22 @@ def ingest_bag(
     window needs). Sample time: ``header.stamp`` (see :mod:`morpinet_data.ingest.ros2`,
     which also says how other rates are resampled). Needs the ``ros`` extra.
     """
-    from dataclasses import replace
-
-    from morpinet_data.core.digest import file_record
     from morpinet_data.ingest.ros2 import read_bag, require_rosbags
-    from morpinet_data.mcap.raw import encode_export, encode_fixes
     from morpinet_data.scale.raw_ingest import write_encoded_raw_mcap
+    from morpinet_data.scale.raw_inputs import check_date, encode_bag
 
     require_rosbags("ingest --bag")
     if not Path(bag).exists():
         raise MorpinetError("bag not found", path=bag)
-    _need_out(Path(out), ".mcap")
+    need_output(Path(out), ".mcap")
     whole = [("the bag folder", bag)] if Path(bag).is_dir() else []
     check_distinct([] if whole else [("the bag", bag)], [("--out", out)], trees=whole)
-    if date is not None:
-        import re
-
-        if not re.fullmatch(r"\d{4}-\d{2}-\d{2}", date):
-            raise MorpinetError(f"--date {date!r}: expected YYYY-MM-DD", path=bag)
+    check_date(date, bag)
     _tick(progress, 0, 3, f"reading {Path(bag).name}")
     floor = {} if min_imu_hz is None else {"min_imu_hz": float(min_imu_hz)}
     rec = read_bag(Path(bag), imu=imu, gnss=gnss, mounts=mounts, date=date, **floor)
     _tick(progress, 1, 3, "encoding")
-    files = [*rec.files, *([Path(bag) / "metadata.yaml"] if Path(bag).is_dir() else [])]
-    bag_files = [file_record(f) for f in files]
-    base = {**bag_files[0], "bag": str(bag)}
-    encoded = []
-    for k, e in enumerate(rec.exports):
-        topic = e.preamble.get("Topic", "")
-        extra = {"bag_files": bag_files} if k == 0 else {}
-        encoded.append(replace(encode_export(e), record={**base, "topic": topic, **extra}))
-    gnss_topic = str(getattr(rec.fixes.report, "ros", {}).get("topic", ""))
-    rtk = replace(encode_fixes(rec.fixes), record={**base, "topic": gnss_topic})
+    encoded, rtk = encode_bag(Path(bag), rec)
     _tick(progress, 2, 3, f"writing {Path(out).name}")
     write_encoded_raw_mcap(Path(out), recording or Path(out).stem, encoded, rtk)
     _tick(progress, 3, 3, "done")
@@ -300,11 +223,10 @@ def sync(
     ``plot``: also write the evidence PNG.
     """
     from morpinet_data.core.atomic import check_output_paths
-    from morpinet_data.mcap.raw import read_raw
-    from morpinet_data.sync.align import synchronize, write_sync_result
+    from morpinet_data.sync.outputs import sync_recording
 
     need_file(Path(raw), "raw MCAP")
-    _need_out(Path(out), ".mcap")
+    need_output(Path(out), ".mcap")
     if report is not None and Path(report).suffix != ".json":
         raise MorpinetError("--report must end in .json", path=report)
     if plot is not None and Path(plot).suffix != ".png":
@@ -313,21 +235,7 @@ def sync(
     check_distinct(
         [("the raw MCAP", raw)], [("--out", out), ("--report", report), ("--plot", plot)]
     )
-    _tick(progress, 0, 4, "reading")
-    rec = read_raw(Path(raw))
-    _tick(progress, 1, 4, "aligning clocks")
-    result = synchronize(rec, config)
-    typed = SyncReport.from_dict(result.report, "sync report")
-    _tick(progress, 2, 4, f"writing {Path(out).name}")
-    write_sync_result(Path(out), rec, result)
-    _tick(progress, 3, 4, "report")
-    if report is not None:
-        typed.write(Path(report))
-    if plot is not None:
-        from morpinet_data.sync.plots import plot_sync
-
-        plot_sync(result, Path(plot))
-    _tick(progress, 4, 4, "done")
+    typed = sync_recording(Path(raw), Path(out), report, plot, config, _ticker(progress))
     return SyncOutcome(Path(out), typed, report, plot)
 
 
@@ -365,14 +273,9 @@ def ingest_sync(
         + [(f"{j.args.name}'s {k}", u) for j in planned for k, u in j.inputs.items()],
         [(f"{j.args.name}'s {k}", u) for j in planned for k, u in j.outputs.items()],
     )
-    count = [0]
-
-    def one_done(r: dict[str, Any]) -> None:
-        count[0] += 1
-        _tick(progress, count[0], len(recs), f"ingest-sync {r['name']}")
-
+    step = _counter(progress, len(recs), "ingest-sync")
     _tick(progress, 0, len(recs), "ingest-sync")
-    return ingest_sync_manifest(recs, out_dir, eng, one_done, force=force)
+    return ingest_sync_manifest(recs, out_dir, eng, lambda r: step(r["name"]), force=force)
 
 
 @keep_freed_memory()
@@ -392,8 +295,7 @@ def import_published(
     newer than their arrays are skipped unless ``force``). ``jobs`` worker threads
     (``engine="ray"``: one Ray task per trajectory, see :mod:`morpinet_data.scale.engine`).
     """
-    from morpinet_data.dataset.handoff import import_published_job
-    from morpinet_data.ingest.published import load_published, synced_is_current
+    from morpinet_data.scale.imports import plan_imports, run_imports
 
     eng = _engine(engine, jobs)
     root = Path(root)
@@ -404,55 +306,17 @@ def import_published(
     if out is not None:
         if len(recordings) != 1:
             raise MorpinetError("--out takes one --recording; use --out-dir for several")
-        _need_out(Path(out), ".mcap")
+        need_output(Path(out), ".mcap")
         targets = [(recordings[0], Path(out))]
     else:
         assert out_dir is not None
         targets = [(r, Path(out_dir) / f"{slug(r)}.mcap") for r in recordings]
-    todo: list[tuple[str, str, str]] = []
-    size: dict[str, int] = {}
-    skipped = []
-    arrays: list[tuple[str, Path]] = []
-    for name, target in targets:
-        traj = load_published(root, name, check_values=False)  # shapes, before any work
-        size[name] = sum(p.stat().st_size for p in traj.files)
-        arrays.extend((f"the published array of {name}", p) for p in traj.files)
-        if out_dir is not None and not force and synced_is_current(traj.files, target):
-            skipped.append(name)
-            continue
-        todo.append((str(root), name, str(target)))
+    planned = plan_imports(root, targets, skip_current=out_dir is not None and not force)
     outputs = [("--out" if out is not None else f"--out-dir's {n}.mcap", t) for n, t in targets]
-    check_distinct(arrays, outputs)
-    done: list[str] = []
-    _tick(progress, 0, len(todo), "import")
-    if eng is not None:
-
-        def one_done(name: str) -> None:
-            done.append(name)
-            _tick(progress, len(done), len(todo), f"imported {name}")
-
-        eng.map(import_published_job, sorted(todo, key=lambda t: -size[t[1]]), one_done)
-    elif jobs > 1 and len(todo) > 1:
-        from concurrent.futures import ThreadPoolExecutor
-
-        # Threads, not processes: the import's work (polars encoding, Arrow gathers,
-        # zstd, CRCs, hashing) runs without the GIL, and a spawned worker would spend
-        # more CPU importing the package than it saves. Each worker compresses its own
-        # chunks: the workers already fill the cores.
-        from functools import partial
-
-        todo.sort(key=lambda t: -size[t[1]])  # largest first: workers finish together
-        one = partial(import_published_job, compress_threads=1)
-        with ThreadPoolExecutor(max_workers=jobs) as pool:
-            for name in pool.map(one, todo):
-                done.append(name)
-                _tick(progress, len(done), len(todo), f"imported {name}")
-    else:
-        for job in todo:
-            import_published_job(job)
-            done.append(job[1])
-            _tick(progress, len(done), len(todo), f"imported {job[1]}")
-    return ImportResult(targets=[t for _, t in targets], imported=done, skipped=skipped)
+    check_distinct(planned.arrays, outputs)
+    _tick(progress, 0, len(planned.todo), "import")
+    done = run_imports(planned, jobs, eng, _ticker(progress))
+    return ImportResult(targets=[t for _, t in targets], imported=done, skipped=planned.skipped)
 
 
 # ---------------------------------------------------------------------------
@@ -493,32 +357,17 @@ def windows(
     eng = _engine(engine, jobs)
     pipe = _pipeline(pipeline, data)
     target = Path(out) if out is not None else BuildLayout(Path(build)).dataset_dir(pipe.name)
-    from morpinet_data.dataset.windows import synced_mcap_path
+    from morpinet_data.dataset.build_paths import check_build_paths
 
-    check_distinct(
-        [("the pipeline", pipe.path)]
-        + [
-            (f"the synced MCAP of {r.name!r}", synced_mcap_path(r, Path(build)))
-            for r in pipe.available()
-        ]
-        + ([("the dataset root", pipe.data_root)] if import_published else []),
-        [],
-        folders=[("--out" if out is not None else "the dataset folder", target)],
-    )
+    check_build_paths(pipe, Path(build), target, out is not None, import_published)
     total = len(pipe.available())
-    count = [0]
-
-    def step(name: str) -> None:
-        count[0] += 1
-        _tick(progress, count[0], total, f"windows {name}")
-
     _tick(progress, 0, total, f"windows {pipe.name}")
     card = build_dataset(
         pipe,
         Path(build),
         target,
         jobs=jobs,
-        progress=step,
+        progress=_counter(progress, total, "windows"),
         engine=eng,
         import_published=import_published,
     )
@@ -571,44 +420,22 @@ def train(
     (the same final weights as an uninterrupted run). ``engine="ray"``: Ray Train, DDP
     over gloo on ``workers`` CPU workers (:mod:`morpinet_data.model.train_ray`; no resume).
     """
-    _need_torch("train")
+    from morpinet_data.model.runs import fit, need_torch, train_config
+
+    need_torch("train")
     if engine == "ray" and resume:
         raise MorpinetError("--resume is for local training; Ray training starts afresh")
     eng = _engine(engine, workers)
-    from morpinet_data.model.train import TrainConfig, save_model, train_dnet
-
-    if validation is not None and validation not in ("paper", "by-recording"):
-        raise MorpinetError(f"--validation {validation!r}: expected paper or by-recording")
     pipe = _pipeline(pipeline, None, check_sources=False)
-    try:
-        cfg = TrainConfig.from_pipeline(
-            pipe.training, epochs=epochs, validation=validation, seed=seed
-        )
-    except ValueError as exc:
-        raise MorpinetError(f"training: {exc}", path=pipe.path) from None
+    cfg = train_config(pipe, epochs, validation, seed)
     layout = BuildLayout(Path(build))
     ds = Path(dataset) if dataset is not None else layout.dataset_dir(pipe.name)
     target = Path(out) if out is not None else layout.model_dir(pipe.name)
     if not (ds / "dataset.json").exists():
         raise MorpinetError(f"no dataset.json (run make dataset PIPELINE={pipe.name})", path=ds)
     DatasetCard.read(ds / "dataset.json")  # a broken card fails before any output is written
-
-    def tick(epoch: int, row: dict[str, float]) -> None:
-        _tick(
-            progress,
-            epoch,
-            cfg.epochs,
-            f"L1 {row['train_l1_m']:.4f} m, val {row['val_l1_m']:.4f} m, lr {row['lr']:.2g}",
-        )
-
-    if eng is not None:
-        from morpinet_data.model.train_ray import save_ray_model, train_dnet_ray
-
-        result = train_dnet_ray(ds, cfg, workers)
-        card = save_ray_model(result, cfg, ds, target, workers)
-    else:
-        result = train_dnet(ds, cfg, progress=tick, checkpoint_dir=target, resume=resume)
-        card = save_model(result, cfg, ds, target)
+    ray_workers = workers if eng is not None else None
+    result, card = fit(ds, cfg, target, ray_workers, resume, _ticker(progress))
     return TrainOutcome(target, card, result, cfg)
 
 
@@ -623,6 +450,7 @@ class LoadedModel:
 def load_model(model_dir: Path | None = None, weights: Path | None = None) -> LoadedModel:
     """A model folder from ``train`` (``weights.pt`` + ``model.json``) or a bare state_dict."""
     from morpinet_data.core.digest import sha256_file
+    from morpinet_data.model.runs import card_info, need_torch
 
     if (model_dir is None) == (weights is None):
         raise MorpinetError(
@@ -630,22 +458,12 @@ def load_model(model_dir: Path | None = None, weights: Path | None = None) -> Lo
         )
     path = Path(weights) if weights is not None else Path(str(model_dir)) / WEIGHTS
     need_file(path, "weights file")
-    _need_torch("loading D-Net")
+    need_torch("loading D-Net")
     from morpinet_data.model.dnet import load_state_dict_file
 
     info: JSONObject = {"source": str(path), "weights_sha256": sha256_file(path)}
-    if model_dir is not None and (Path(model_dir) / MODEL_CARD).exists():
-        card = ModelCard.read(Path(model_dir) / MODEL_CARD)
-        pipeline = card.dataset.get("pipeline")
-        val: JSON = dict(card.validation)
-        info.update(
-            model_json=str(Path(model_dir) / MODEL_CARD),
-            dataset_json_sha256=card.dataset.get("dataset_json_sha256"),
-            trained_on=pipeline.get("name") if isinstance(pipeline, dict) else None,
-            validation=val,
-            selected_epoch=card.selected_epoch,
-            evaluation=dict(card.evaluation or {}),
-        )
+    if model_dir is not None:
+        info.update(card_info(Path(model_dir)))
     return LoadedModel(load_state_dict_file(path), info)
 
 
@@ -682,73 +500,25 @@ def evaluate(
     the heading filter); default: the pipeline's, else the model card's
     ``evaluation.gyro_bias`` under the honest protocol, else ``none``.
     """
-    from morpinet_data.core.atomic import staged_outputs
     from morpinet_data.core.digest import sha256_file
-    from morpinet_data.core.modes import EvalProtocol, GyroBiasSource, HeadingFilter
-    from morpinet_data.dataset.windows import synced_mcap_path
-    from morpinet_data.evaluation.evaluate import EvalConfig
     from morpinet_data.evaluation.evaluate import evaluate as run_evaluation
-    from morpinet_data.evaluation.report import plot_tracks, write_report
-    from morpinet_data.evaluation.results_mcap import write_results_mcap
+    from morpinet_data.evaluation.options import check_modes, eval_config
+    from morpinet_data.evaluation.report_folder import check_report_paths, write_report_folder
 
-    if heading is not None and heading not in tuple(HeadingFilter):
-        raise MorpinetError(f"--heading {heading!r}: expected fusion or madgwick")
-    if protocol is not None and protocol not in tuple(EvalProtocol):
-        raise MorpinetError(f"--protocol {protocol!r}: expected honest or publisher")
-    if gyro_bias is not None and gyro_bias not in tuple(GyroBiasSource):
-        raise MorpinetError(f"--gyro-bias {gyro_bias!r}: expected none or training")
+    check_modes(heading, protocol, gyro_bias)
     loaded = load_model(model_dir, weights)
     import torch
 
     torch.set_num_threads(1)  # small batches: one thread, steady on a busy machine
     pipe = _pipeline(pipeline, data)
     card_eval = loaded.info.get("evaluation")
-    if (
-        gyro_bias is None
-        and "gyro_bias" not in pipe.evaluation
-        and (protocol or pipe.evaluation.get("protocol", EvalProtocol.HONEST))
-        == EvalProtocol.HONEST
-        and isinstance(card_eval, dict)
-        and pipe.by_split("train")  # the calibration is estimated on the train split
-    ):
-        card_bias = card_eval.get("gyro_bias")
-        gyro_bias = card_bias if isinstance(card_bias, str) else None  # the card's calibration
-    try:
-        cfg = EvalConfig.from_pipeline(
-            pipe.evaluation,
-            heading=heading,
-            lookahead_windows=lookahead,
-            protocol=protocol,
-            gyro_bias=gyro_bias,
-        )
-    except ValueError as exc:
-        raise MorpinetError(f"evaluation: {exc}", path=pipe.path) from None
+    cfg = eval_config(pipe, heading, lookahead, protocol, gyro_bias, card_eval)
     layout = BuildLayout(Path(build))
     target = Path(out) if out is not None else layout.report_dir(pipe.name)
-    evaluated = [*pipe.by_split("test"), *pipe.by_split("ins")]
-    reads: list[tuple[str, str | Path | None]] = [
-        ("the pipeline", pipe.path),
-        ("the weights", str(loaded.info["source"])),
-        ("the model card", None if model_dir is None else Path(model_dir) / MODEL_CARD),
-        ("the dataset card", layout.dataset_card(pipe.name)),
-    ]
-    check_distinct(
-        reads
-        + [(f"the synced MCAP of {r.name!r}", synced_mcap_path(r, Path(build))) for r in evaluated],
-        [(f"the report's {n}", target / n) for n in ("metrics.json", REPORT_MD)]
-        + [(f"the plot of {r.name!r}", target / f"{slug(r.name)}.png") for r in evaluated]
-        + [
-            (f"the results MCAP of {r.name!r}", target / f"{r.slug}.mcap")
-            for r in pipe.by_split("test")
-        ],
-    )
+    card_path = None if model_dir is None else Path(model_dir) / MODEL_CARD
+    check_report_paths(pipe, Path(build), target, str(loaded.info["source"]), card_path)
     total = len(pipe.by_split("test")) + len(pipe.by_split("ins"))
-    count = [0]
-
-    def step(name: str) -> None:
-        count[0] += 1
-        _tick(progress, count[0], total, f"evaluate {name}")
-
+    step = _counter(progress, total, "evaluate")
     doc, tracks = run_evaluation(
         pipe, Path(build), loaded.model, dict(loaded.info), cfg, progress=step
     )
@@ -756,22 +526,7 @@ def evaluate(
     if card.exists():
         doc["dataset"] = {"path": str(card), "sha256": sha256_file(card)}
     metrics = Metrics.from_dict(doc, "metrics")
-    plots = [target / f"{slug(name)}.png" for name in tracks]
-    # Every output of the report folder as one set: none is left when a later one fails.
-    with staged_outputs(target, last=(REPORT_MD, "metrics.json")) as staging:
-        for name, png in zip(tracks, plots, strict=True):
-            plot_tracks(name, tracks[name], staging / png.name)
-        for rec in pipe.by_split("test"):
-            if rec.name in tracks:
-                write_results_mcap(
-                    staging / f"{rec.slug}.mcap",
-                    rec.name,
-                    tracks[rec.name],
-                    synced_mcap_path(rec, Path(build)),
-                    pipe.name,
-                )
-        metrics.write(staging / "metrics.json")
-        write_report(metrics, staging / REPORT_MD, [p.name for p in plots])
+    plots = write_report_folder(target, pipe, Path(build), metrics, tracks)
     return EvaluateResult(target, metrics, target / REPORT_MD, plots)
 
 
@@ -784,7 +539,7 @@ def navigate(synced: Path, model_dir: Path, out: Path, backend: str = "auto") ->
     from morpinet_data.evaluation.stream import navigate as run_navigator
 
     need_file(Path(synced), "synced MCAP")
-    _need_out(Path(out), ".mcap")
+    need_output(Path(out), ".mcap")
     if not Path(model_dir).is_dir():
         raise MorpinetError("model folder not found", path=model_dir)
     if backend not in ("auto", "onnx", "torch"):

@@ -1,1 +1,2 @@
-"""The ``morpinet-data`` command line: the typer app, the error boundary and ``inspect``."""
+"""The ``morpinet-data`` command line: the typer app (``app``), its verbs by stage, the
+error boundary and ``inspect``'s summaries."""

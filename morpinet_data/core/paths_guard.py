@@ -10,6 +10,8 @@ run writes must not lie inside a folder it reads as a whole (a rosbag2 folder).
 Object-store URIs (``s3://bucket/key``) are compared as text, normalised (scheme in
 lower case, ``.`` and repeated ``/`` removed); ``file://`` URIs are local paths.
 
+:func:`need_output` refuses an output path of the wrong kind (suffix, a folder).
+
 Nothing here writes, and the only system calls are ``realpath`` and ``stat``.
 """
 
@@ -19,11 +21,12 @@ import os
 import posixpath
 from collections.abc import Iterable
 from dataclasses import dataclass
+from pathlib import Path
 from urllib.parse import urlsplit
 
 from morpinet_data.errors import MorpinetError
 
-__all__ = ["Place", "check_distinct", "place"]
+__all__ = ["Place", "check_distinct", "need_output", "place"]
 
 Named = tuple[str, "str | os.PathLike[str] | None"]
 """``(what, path)``: what the path is to the run (``--out``, ``the raw MCAP``) and where."""
@@ -139,3 +142,15 @@ def check_distinct(
                     "a name of its own for each output",
                     path=a.given,
                 )
+
+
+def need_output(path: str | Path, suffix: str) -> None:
+    """Refuse an output file that does not end in ``suffix`` or is a folder.
+
+    Raises:
+        MorpinetError: naming ``path``.
+    """
+    if Path(path).suffix != suffix:
+        raise MorpinetError(f"output must end in {suffix}", path=path)
+    if Path(path).is_dir():
+        raise MorpinetError("is a directory", path=path)

@@ -13,6 +13,8 @@ Every problem is reported at once in one
 ..., expected ...`` with its YAML position; YAML syntax errors are one such
 problem. The typed window, cleaning, training and evaluation configs are built
 at load (``Pipeline.training_config``, ``Pipeline.evaluation_config``).
+The YAML reading with positions and the schema problems are
+:mod:`morpinet_data.dataset.pipeline_yaml`'s.
 
 Paths: ``$DATA/...`` is the public dataset root given at run time (Makefile
 ``DATA``); other relative paths are relative to the project root (the folder
@@ -28,9 +30,14 @@ from enum import StrEnum
 from pathlib import Path
 from typing import Any, TypeVar
 
-import yaml
-
 from morpinet_data.core.modes import EvalProtocol, GyroBiasSource, HeadingFilter
+from morpinet_data.dataset.pipeline_yaml import (
+    Positions,
+    json_type,
+    locate,
+    read_yaml_document,
+    schema_problems,
+)
 from morpinet_data.errors import MorpinetError, PipelineError, need_file
 from morpinet_data.ingest.published_layout import (
     SAMPLES_PER_EPOCH,
@@ -287,248 +294,10 @@ def _published_missing(name: str, data: Path | None) -> str | None:
     return None
 
 
-Pos = tuple[int, int]
-_Path = tuple[str | int, ...]
-
-
-def _field(path: _Path) -> str:
-    """``("recordings", 3, "split")`` -> ``recordings[3].split``."""
-    out = ""
-    for part in path:
-        out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else str(part))
-    return out or "(top level)"
-
-
-def _positions(root: yaml.Node | None) -> tuple[dict[_Path, Pos], list[str]]:
-    """1-based (line, col) of every value, and of every key (``("key", *path)``), of
-    the composed document ``root``.
-
-    Also returns the mapping keys given twice (YAML keeps the last silently), as
-    problems.
-    """
-    pos: dict[_Path, Pos] = {}
-    dups: list[str] = []
-
-    def walk(node: yaml.Node, path: _Path, depth: int) -> None:
-        pos.setdefault(path, (node.start_mark.line + 1, node.start_mark.column + 1))
-        if depth > 64:
-            return
-        if isinstance(node, yaml.MappingNode):
-            seen: set[str] = set()
-            for k, v in node.value:
-                key = str(k.value) if isinstance(k, yaml.ScalarNode) else repr(k.value)[:40]
-                mark = (k.start_mark.line + 1, k.start_mark.column + 1)
-                if key in seen:
-                    dups.append(f"{mark[0]}:{mark[1]}: {_field((*path, key))}: key given twice")
-                seen.add(key)
-                pos.setdefault(("key", *path, key), mark)
-                walk(v, (*path, key), depth + 1)
-        elif isinstance(node, yaml.SequenceNode):
-            for i, v in enumerate(node.value):
-                walk(v, (*path, i), depth + 1)
-
-    if root is not None:
-        walk(root, (), 0)
-    return pos, dups
-
-
-def _at(pos: dict[_Path, Pos], path: _Path, key: bool = False) -> str:
-    """``LINE:COL: `` of ``path`` (of its key with ``key``), else of the nearest parent."""
-    if key and ("key", *path) in pos:
-        line, col = pos[("key", *path)]
-        return f"{line}:{col}: "
-    p = tuple(str(x) if not isinstance(x, int) else x for x in path)
-    while p not in pos and p:
-        p = p[:-1]
-    if p in pos:
-        line, col = pos[p]
-        return f"{line}:{col}: "
-    return ""
-
-
-def _json_type(value: Any) -> str:
-    if isinstance(value, bool):
-        return "a boolean"
-    if isinstance(value, int):
-        return "an integer"
-    if isinstance(value, float):
-        return "a number"
-    if isinstance(value, str):
-        return "a string"
-    if isinstance(value, list):
-        return "a list"
-    if isinstance(value, dict):
-        return "a mapping"
-    if value is None:
-        return "nothing (null)"
-    return f"a {type(value).__name__}"
-
-
-_EXPECT = {
-    "integer": "an integer",
-    "number": "a number",
-    "string": "a string",
-    "boolean": "a boolean (true or false)",
-    "object": "a mapping",
-    "array": "a list",
-}
-_BOUNDS = {"minimum": ">=", "maximum": "<=", "exclusiveMinimum": ">", "exclusiveMaximum": "<"}
-
-
-def _short(value: Any) -> str:
-    text = " ".join(repr(value).split())
-    return text if len(text) <= 60 else text[:57] + "..."
-
-
-def _schema_problem(err: Any, pos: dict[_Path, Pos]) -> str:
-    """One line ``LINE:COL: FIELD: found ..., expected ...`` for a jsonschema error."""
-    path: _Path = tuple(str(p) if not isinstance(p, int) else p for p in err.absolute_path)
-    v, value, arg = err.validator, err.instance, err.validator_value
-    leaf = str(path[-1]) if path and isinstance(path[-1], str) else "value"
-    name = _field(path)
-    if v == "additionalProperties":
-        props = err.schema.get("properties", {})
-        extra = [str(k) for k in value if k not in props]
-        where = _at(pos, (*path, extra[0]), key=True) if extra else _at(pos, path)
-        keys = ", ".join(repr(k) for k in extra)
-        head = f"{name}: " if path else ""
-        return f"{where}{head}unknown key {keys} (expected one of {', '.join(sorted(props))})"
-    where = _at(pos, path)
-    if v == "required":
-        missing = [k for k in arg if k not in value]
-        return f"{where}{name}: missing required key {', '.join(map(repr, missing))}"
-    if v == "type":
-        want = " or ".join(_EXPECT.get(t, t) for t in ([arg] if isinstance(arg, str) else arg))
-        hint = ""
-        if isinstance(value, str) and "number" in str(arg):
-            try:
-                float(value)
-                hint = " (YAML reads 1e-6 as text: write 1.0e-6)"
-            except ValueError:
-                pass
-        if isinstance(value, float) and "integer" in str(arg) and value.is_integer():
-            hint = f" (write {int(value)}, without a decimal point)"
-        return f"{where}{name}: found {_json_type(value)} {_short(value)}, expected {want}{hint}"
-    if v == "enum":
-        opts = ", ".join(str(o) for o in arg)
-        return f"{where}{name}: unknown {leaf} {_short(value)} (expected one of {opts})"
-    if v == "const":
-        why = err.schema.get("description", "")
-        return f"{where}{name}: found {_short(value)}, expected {arg!r}" + (
-            f": {why}" if why else ""
-        )
-    if v in _BOUNDS:
-        return f"{where}{name}: found {_short(value)}, expected a value {_BOUNDS[v]} {arg}"
-    if v == "pattern":
-        return f"{where}{name}: found {_short(value)}, expected text matching {arg}"
-    if v in ("minItems", "minProperties"):
-        return f"{where}{name}: found {len(value)} entries, expected at least {arg}"
-    if v == "minLength":
-        return f"{where}{name}: found an empty string, expected a non-empty one"
-    return f"{where}{name}: {' '.join(str(err.message).split())}"
-
-
-def _validator() -> Any:
-    """Draft 2020-12 validator of ``schemas/pipeline.json``; an integer must be an int.
-
-    (JSON Schema counts 24.0 as an integer; Python code indexing with it does not.)
-    """
-    import jsonschema
-
-    from morpinet_data.core.schema_files import load_schema
-
-    base = jsonschema.Draft202012Validator
-    checker = base.TYPE_CHECKER.redefine(
-        "integer", lambda _c, x: isinstance(x, int) and not isinstance(x, bool)
-    )
-    cls = jsonschema.validators.extend(base, type_checker=checker)
-    return cls(load_schema("pipeline"))
-
-
-_PRIORITY = {"type": 0, "additionalProperties": 1, "required": 1, "enum": 2, "const": 2}
-
-
-def _schema_problems(doc: Any, pos: dict[_Path, Pos]) -> list[str]:
-    """Every schema problem, one per field (the most telling one), in file order."""
-    best: dict[_Path, Any] = {}
-    for err in _validator().iter_errors(doc):
-        key: _Path = tuple(err.absolute_path)
-        if err.validator in ("additionalProperties", "required"):
-            key = (*key, f"#{err.validator}")
-        prev = best.get(key)
-        if prev is None or _PRIORITY.get(err.validator, 3) < _PRIORITY.get(prev.validator, 3):
-            best[key] = err
-    items = []
-    for e in best.values():
-        p = tuple(str(x) if not isinstance(x, int) else x for x in e.absolute_path)
-        items.append((pos.get(p, (0, 0)), _schema_problem(e, pos)))
-    return [text for _, text in sorted(items, key=lambda t: t[0])]
-
-
-class _Loader(yaml.SafeLoader):
-    """``yaml.SafeLoader`` that keeps a timestamp which is no real date or time as its text
-    (``2024-13-01``), so the field's own check names its line, column and value."""
-
-
-def _timestamp(loader: _Loader, node: yaml.ScalarNode) -> Any:
-    try:
-        return loader.construct_yaml_timestamp(node)
-    except (ValueError, OverflowError):
-        return str(node.value)
-
-
-_Loader.add_constructor("tag:yaml.org,2002:timestamp", _timestamp)
-
-
-def read_yaml_document(path: Path) -> tuple[bytes, Any, dict[_Path, Pos], list[str]]:
-    """The file's bytes, its document, positions and duplicated-key problems.
-
-    Raises:
-        PipelineError: the file cannot be read, is not UTF-8 or not YAML (with line
-            and column where the parser gives them).
-    """
-    try:
-        raw_text = path.read_bytes()
-    except OSError as exc:
-        raise PipelineError(path, [f"cannot read ({exc.strerror})"]) from None
-    try:
-        text = raw_text.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        line = raw_text[: exc.start].count(b"\n") + 1
-        col = exc.start - (raw_text.rfind(b"\n", 0, exc.start) + 1) + 1
-        raise PipelineError(
-            path,
-            [f"{line}:{col}: found byte 0x{raw_text[exc.start]:02x}, expected UTF-8 text"],
-        ) from None
-    try:
-        # Parsed once: the positions come from the composed nodes, the document is
-        # constructed from the same nodes (what yaml.safe_load does after composing).
-        loader = _Loader(text)
-        try:
-            root = loader.get_single_node()
-            pos, dups = _positions(root)
-            doc = loader.construct_document(root) if root is not None else None
-        finally:
-            loader.dispose()
-    except yaml.MarkedYAMLError as exc:
-        mark = exc.problem_mark or exc.context_mark
-        where = f"{mark.line + 1}:{mark.column + 1}: " if mark is not None else ""
-        what = " ".join(f"{exc.context or ''} {exc.problem or ''}".split()) or "syntax error"
-        raise PipelineError(path, [f"{where}not valid YAML: {what}"]) from None
-    except yaml.YAMLError as exc:
-        raise PipelineError(path, [f"not valid YAML: {' '.join(str(exc).split())}"]) from None
-    except (RecursionError, ValueError, TypeError, OverflowError) as exc:
-        # PyYAML's constructors raise these on odd scalars (e.g. a timestamp out of range).
-        raise PipelineError(
-            path, [f"not valid YAML: {type(exc).__name__}: {' '.join(str(exc).split())[:120]}"]
-        ) from None
-    return raw_text, doc, pos, dups
-
-
 def _recording(
     i: int,
     r: dict[str, Any],
-    pos: dict[_Path, Pos],
+    pos: Positions,
     project: Path,
     data: Path | None,
     check_sources: bool,
@@ -537,7 +306,7 @@ def _recording(
 ) -> Recording:
     """One recording, after the schema said its types are right (checks files, dates)."""
     rname = str(r["name"])
-    where = f"{_at(pos, ('recordings', i))}recording {rname!r}"
+    where = f"{locate(pos, ('recordings', i))}recording {rname!r}"
     source = r.get("source")
     optional = r.get("optional", False) is True
     missing: str | None = None
@@ -549,7 +318,7 @@ def _recording(
             dt.date.fromisoformat(date)
         except ValueError:
             problems.append(
-                f"{_at(pos, ('recordings', i, 'date'))}recordings[{i}].date: found "
+                f"{locate(pos, ('recordings', i, 'date'))}recordings[{i}].date: found "
                 f"{date!r}, expected a real date YYYY-MM-DD"
             )
     if source == "published":
@@ -574,12 +343,12 @@ def _recording(
         given = [k for k in _BAG_ONLY if k in r]
         if given:
             problems.append(
-                f"{_at(pos, ('recordings', i, given[0]), key=True)}recordings[{i}]: "
+                f"{locate(pos, ('recordings', i, given[0]), key=True)}recordings[{i}]: "
                 f"{', '.join(given)} for source bag only (this one is {source})"
             )
     elif "rtk" in r:
         problems.append(
-            f"{_at(pos, ('recordings', i, 'rtk'), key=True)}recordings[{i}].rtk: for source "
+            f"{locate(pos, ('recordings', i, 'rtk'), key=True)}recordings[{i}].rtk: for source "
             "raw only; a bag's GNSS is gnss: TOPIC (default: the one there is)"
         )
     if missing and not optional and check_sources and source == "published":
@@ -632,6 +401,77 @@ def _bag_source(
     return src, missing
 
 
+def _recordings(
+    recs_doc: list[Any],
+    pos: Positions,
+    project: Path,
+    data: Path | None,
+    check_sources: bool,
+    problems: list[str],
+) -> list[Recording]:
+    """Every named recording of ``recordings:``; their problems appended to ``problems``
+    (published sources missing for one reason grouped: a wrong root is one problem)."""
+    recordings: list[Recording] = []
+    unpublished: dict[str, list[tuple[int, str]]] = {}
+    seen: set[str] = set()
+    for i, r in enumerate(recs_doc):
+        if not isinstance(r, dict) or not isinstance(r.get("name"), str) or not r.get("name"):
+            continue  # the schema said why
+        if r["name"] in seen:
+            problems.append(
+                f"{locate(pos, ('recordings', i))}recording {r['name']!r}: listed twice"
+            )
+        seen.add(r["name"])
+        recordings.append(
+            _recording(i, r, pos, project, data, check_sources, problems, unpublished)
+        )
+    for text, recs in unpublished.items():
+        if len(recs) == 1:
+            problems.append(
+                f"{locate(pos, ('recordings', recs[0][0]))}recording {recs[0][1]!r}: {text}"
+            )
+        else:
+            names = ", ".join(n for _, n in recs[:5]) + (", ..." if len(recs) > 5 else "")
+            problems.append(f"{len(recs)} published recordings ({names}): {text}")
+    return recordings
+
+
+def _sections(doc: dict[str, Any], pos: Positions, problems: list[str]) -> dict[str, Any]:
+    """The typed window, cleaning, training and evaluation configs of a schema-valid
+    document, by section; a section a config refuses is a problem, not an entry."""
+    built: dict[str, Any] = {}
+    for key, cls in (
+        ("windows", WindowConfig),
+        ("cleaning", CleaningConfig),
+        ("training", TrainConfig),
+        ("evaluation", EvalConfig),
+    ):
+        sec = dict(doc.get(key) or {})
+        if key == "training" and "val_recordings" in sec:
+            sec["val_recordings"] = tuple(sec["val_recordings"])
+        try:
+            built[key] = cls(**sec)
+        except (TypeError, ValueError) as exc:
+            problems.append(f"{locate(pos, (key,))}{key}: {' '.join(str(exc).split())}")
+    return built
+
+
+def _source_problems(recordings: list[Recording], data: Path | None) -> list[str]:
+    """What keeps the recordings from being built here: no dataset root for the
+    published ones, or none at all that can be built."""
+    problems = []
+    need_root = [r.name for r in recordings if r.source == "published" and not r.optional]
+    if data is None and need_root:
+        problems.append(
+            f"{len(need_root)} published recording(s) ({', '.join(need_root[:5])}"
+            f"{', ...' if len(need_root) > 5 else ''}) need the public dataset root: "
+            "pass --data DIR (make: DATA=...)"
+        )
+    if recordings and not [r for r in recordings if r.missing is None]:
+        problems.append("no recording can be built here")
+    return problems
+
+
 def load_pipeline(
     path: Path, data_root: Path | None = None, check_sources: bool = True
 ) -> Pipeline:
@@ -656,65 +496,24 @@ def load_pipeline(
     path = Path(path)
     raw_text, doc, pos, problems = read_yaml_document(path)
     if not isinstance(doc, dict):
-        where = _at(pos, ())
+        where = locate(pos, ())
         raise PipelineError(
-            path, [f"{where}found {_json_type(doc)}, expected a mapping at the top level"]
+            path, [f"{where}found {json_type(doc)}, expected a mapping at the top level"]
         )
     recs_doc: list[Any] = doc["recordings"] if isinstance(doc.get("recordings"), list) else []
     for r in recs_doc:
         if isinstance(r, dict) and isinstance(r.get("date"), dt.date):
             r["date"] = r["date"].isoformat()  # an unquoted YAML date is a date, not text
-    problems += _schema_problems(doc, pos)
+    problems += schema_problems(doc, pos)
     schema_ok = not problems
     project = (
         path.resolve().parent.parent if path.resolve().parent.name == "pipelines" else Path.cwd()
     )
     data = Path(data_root) if data_root else None
-    recordings: list[Recording] = []
-    unpublished: dict[str, list[tuple[int, str]]] = {}
-    seen: set[str] = set()
-    for i, r in enumerate(recs_doc):
-        if not isinstance(r, dict) or not isinstance(r.get("name"), str) or not r.get("name"):
-            continue  # the schema said why
-        if r["name"] in seen:
-            problems.append(f"{_at(pos, ('recordings', i))}recording {r['name']!r}: listed twice")
-        seen.add(r["name"])
-        recordings.append(
-            _recording(i, r, pos, project, data, check_sources, problems, unpublished)
-        )
-    for text, recs in unpublished.items():
-        if len(recs) == 1:
-            problems.append(
-                f"{_at(pos, ('recordings', recs[0][0]))}recording {recs[0][1]!r}: {text}"
-            )
-        else:
-            names = ", ".join(n for _, n in recs[:5]) + (", ..." if len(recs) > 5 else "")
-            problems.append(f"{len(recs)} published recordings ({names}): {text}")
-    windows, cleaning = WindowConfig(), CleaningConfig()
-    built: dict[str, Any] = {}
-    if schema_ok:
-        for key, cls in (
-            ("windows", WindowConfig),
-            ("cleaning", CleaningConfig),
-            ("training", TrainConfig),
-            ("evaluation", EvalConfig),
-        ):
-            sec = dict(doc.get(key) or {})
-            if key == "training" and "val_recordings" in sec:
-                sec["val_recordings"] = tuple(sec["val_recordings"])
-            try:
-                built[key] = cls(**sec)
-            except (TypeError, ValueError) as exc:
-                problems.append(f"{_at(pos, (key,))}{key}: {' '.join(str(exc).split())}")
-    need_root = [r.name for r in recordings if r.source == "published" and not r.optional]
-    if check_sources and data is None and need_root:
-        problems.append(
-            f"{len(need_root)} published recording(s) ({', '.join(need_root[:5])}"
-            f"{', ...' if len(need_root) > 5 else ''}) need the public dataset root: "
-            "pass --data DIR (make: DATA=...)"
-        )
-    if check_sources and recordings and not [r for r in recordings if r.missing is None]:
-        problems.append("no recording can be built here")
+    recordings = _recordings(recs_doc, pos, project, data, check_sources, problems)
+    built = _sections(doc, pos, problems) if schema_ok else {}
+    if check_sources:
+        problems += _source_problems(recordings, data)
     if problems:
         raise PipelineError(path, problems)
     return Pipeline(
@@ -722,8 +521,8 @@ def load_pipeline(
         name=str(doc.get("name")),
         description=str(doc.get("description", "")).strip(),
         recordings=recordings,
-        windows=built.get("windows", windows),
-        cleaning=built.get("cleaning", cleaning),
+        windows=built.get("windows", WindowConfig()),
+        cleaning=built.get("cleaning", CleaningConfig()),
         training=dict(doc.get("training") or {}),
         evaluation=dict(doc.get("evaluation") or {}),
         sha256=hashlib.sha256(raw_text).hexdigest(),

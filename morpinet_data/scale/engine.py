@@ -47,6 +47,7 @@ __all__ = [
     "ENGINES",
     "Engine",
     "Job",
+    "engine_for",
     "is_uri",
     "join_uri",
     "require_ray",
@@ -333,3 +334,14 @@ def run_job(stage: Callable[[T, Mapping[str, Path]], R], job: Job[T]) -> R:
     """Run ``stage(job.args, local_paths)`` with inputs fetched and outputs published."""
     with _placed(job) as paths:
         return stage(job.args, paths)
+
+
+def engine_for(kind: str, jobs: int) -> Engine | None:
+    """``--engine KIND`` of ``jobs`` workers: ``None`` for the default local path, else
+    the engine (ray: checked installed before any work)."""
+    if kind not in ENGINES:
+        raise MorpinetError(f"--engine {kind!r}: expected {' or '.join(ENGINES)}")
+    if kind == "local":
+        return None
+    require_ray()  # before any work
+    return Engine(kind, jobs)

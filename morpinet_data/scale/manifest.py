@@ -72,7 +72,7 @@ def load_manifest(path: Path) -> list[ManifestRecording]:
         PipelineError: not a mapping with ``recordings``, unknown keys, a
             duplicate name, no IMU, a bad date, or a local file that does not exist.
     """
-    from morpinet_data.dataset.pipeline import read_yaml_document
+    from morpinet_data.dataset.pipeline_yaml import read_yaml_document
 
     path = Path(path)
     _, doc, pos, problems = read_yaml_document(path)  # problems: keys given twice
