@@ -1,6 +1,8 @@
 """What a dataset folder tells other tools: features, rates, statistics, hashes, README.
 
-:func:`card_extras` adds to ``dataset.json`` (from the tables just written, and the
+:func:`dataset_card` makes ``dataset.json`` from the windowing's per-recording results
+(:func:`card_document`: the pipeline, window, conventions, cleaning, per-split totals and
+the training normalization) and :func:`card_extras`, which adds to ``dataset.json`` (from the tables just written, and the
 files' hashes and sizes as they are on disk; the training statistics from
 :func:`train_statistics`):
 
@@ -22,26 +24,43 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import asdict
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
 import pyarrow as pa
 
+from morpinet_data import __version__
 from morpinet_data.core.arrow import to_numpy
 from morpinet_data.core.cpus import usable_cpus
 from morpinet_data.core.digest import sha256_file
+from morpinet_data.dataset.window_format import (
+    CHANNELS,
+    DATASET_SCHEMA_VERSION,
+    FLAG_GT_INTERPOLATED,
+    FLAGS,
+    GT_INTERPOLATED,
+)
 from morpinet_data.mcap.synced import IMU_RATE_HZ, SYNCED_IMU_CHANNELS
 from morpinet_data.paths import DATASET_README, WINDOWS_DIR
 from morpinet_data.records import JSON, DatasetCard, JSONObject
+
+if TYPE_CHECKING:
+    from morpinet_data.dataset.pipeline import CleaningConfig, Pipeline, WindowConfig
 
 __all__ = [
     "QUANTILE_LEVELS",
     "RTK_RATE_HZ",
     "WindowColumns",
+    "card_document",
     "card_extras",
+    "dataset_card",
     "features",
+    "normalization",
     "readme_text",
+    "split_totals",
     "train_statistics",
     "window_columns",
     "write_readme",
@@ -277,3 +296,153 @@ def write_readme(dataset_dir: Path, card: DatasetCard) -> Path:
     with atomic_output(path) as f:
         f.write(readme_text(card).encode())
     return path
+
+
+# ---------------------------------------------------------------------------
+# dataset.json from the per-recording results of build_dataset
+
+_SPLIT_COUNTS = (
+    "windows_before",
+    "windows_after",
+    "rows_before",
+    "rows_after",
+    "gt_interpolated_windows",
+)
+_SPLIT_SECONDS = ("covered_s_before", "covered_s_after")
+
+
+def dataset_card(
+    stage: Path, pipe: Pipeline, results: list[dict[str, Any]], train: JSONObject
+) -> DatasetCard:
+    """The card with its features, rates, statistics and file hashes, as a typed record.
+
+    ``stage``: the dataset folder being written (its ``windows/`` are hashed);
+    ``results``: the per-recording results of the windowing, in the pipeline's order;
+    ``train``: :func:`train_statistics` of the training split's tables."""
+    doc = card_document(pipe, results)
+    columns = [r["_columns"] for r in results]
+    doc.update(card_extras(stage, doc["recordings"], pipe.windows.samples, columns, train))
+    return DatasetCard.from_dict(doc, "dataset.json")
+
+
+def card_document(pipe: Pipeline, results: list[dict[str, Any]]) -> dict[str, Any]:
+    """``dataset.json`` without :func:`card_extras`: the pipeline, window, units, frames,
+    conventions, cleaning, per-split totals, recordings, missing recordings and the
+    training split's normalization."""
+    return {
+        "schema_version": DATASET_SCHEMA_VERSION,
+        "tool": "morpinet-data",
+        "tool_version": __version__,
+        "pipeline": {
+            "name": pipe.name,
+            "file": pipe.path.name,
+            "definition_sha256": pipe.dataset_sha256,
+            "definition": "sha256 of the recordings, windows and cleaning sections (canonical JSON)",
+        },
+        "window": _window_section(pipe.windows),
+        **_conventions(),
+        "cleaning": _cleaning_section(pipe.cleaning),
+        "splits": split_totals(results),
+        "recordings": [{k: v for k, v in r.items() if not k.startswith("_")} for r in results],
+        "missing": [
+            {"name": r.name, "split": r.split, "reason": r.missing, "note": r.note}
+            for r in pipe.recordings
+            if r.missing is not None
+        ],
+        "normalization": normalization([r for r in results if r["split"] == "train"]),
+    }
+
+
+def normalization(train: list[dict[str, Any]]) -> dict[str, Any]:
+    """Per-channel mean and std (accel m/s^2, gyro rad/s) over the clean windows' samples
+    of the training recordings' results (their ``_sum``, ``_sumsq`` and ``_n``)."""
+    n = sum(r["_n"] for r in train)
+    if not n:
+        return {"split": "train", "samples": 0, "note": "no training split in this pipeline"}
+    s = np.sum([r["_sum"] for r in train], axis=0)
+    ss = np.sum([r["_sumsq"] for r in train], axis=0)
+    mean = s / n
+    std = np.sqrt(np.maximum(ss / n - mean**2, 0.0))
+    return {
+        "split": "train",
+        "over": "clean windows' samples, every IMU",
+        "samples": int(n),
+        "channels": list(CHANNELS),
+        "mean": [round(float(v), 9) for v in mean],
+        "std": [round(float(v), 9) for v in std],
+    }
+
+
+def split_totals(results: list[dict[str, Any]]) -> dict[str, Any]:
+    """Per split (in the order the results first name it): its recordings and the sums of
+    their window and row counts and covered seconds (rounded to 1 ms at each step)."""
+    splits: dict[str, Any] = {}
+    for r in results:
+        sp = splits.setdefault(
+            r["split"],
+            {
+                "recordings": [],
+                "windows_before": 0,
+                "windows_after": 0,
+                "rows_before": 0,
+                "rows_after": 0,
+                "covered_s_before": 0.0,
+                "covered_s_after": 0.0,
+                "gt_interpolated_windows": 0,
+            },
+        )
+        sp["recordings"].append(r["name"])
+        for key in _SPLIT_COUNTS:
+            sp[key] += r[key]
+        for key in _SPLIT_SECONDS:
+            sp[key] = round(sp[key] + r[key], 3)
+    return splits
+
+
+def _window_section(win: WindowConfig) -> dict[str, Any]:
+    return {
+        "samples": win.samples,
+        "epochs": win.epochs,
+        "duration_s": win.samples / 120,
+        "stride_epochs": {
+            "train": win.train_stride_epochs,
+            "val": win.train_stride_epochs,
+            "other": win.test_stride_epochs,
+        },
+        "target": "GT between RTK epochs k and k + epochs; IMU samples 12k .. 12k + samples",
+    }
+
+
+def _conventions() -> dict[str, Any]:
+    """The card's ``units``, ``frames`` and ``conventions`` sections (fixed texts)."""
+    return {
+        "units": {
+            "samples": "accel m/s^2, gyro rad/s",
+            "dist_m": "m",
+            "heading_rad": "rad",
+            "dheading_rad": "rad",
+            "start_ns": "ns on the recording's time base",
+        },
+        "frames": {"imu": "body: x forward, y right, z down", "gt": "local NED (horizontal N, E)"},
+        "conventions": {
+            "samples": "fixed_size_list<float32>[144], channel-major: 24 accel x, 24 accel y, "
+            "24 accel z, 24 gyro x, 24 gyro y, 24 gyro z; uncalibrated (raw synced values)",
+            "heading_rad": "atan2(dN, dE) in [0, 2pi): the angle from East toward North (publisher's)",
+            "dheading_rad": "heading_rad minus the previous window's, wrapped to (-pi, pi]; null for "
+            "a segment's first window",
+            "windows": "never cross a recording boundary, a rejected span or a static span",
+            "final_window": "kept (the publisher's loop drops each recording's last window)",
+        },
+    }
+
+
+def _cleaning_section(clean: CleaningConfig) -> dict[str, Any]:
+    return {
+        **asdict(clean),
+        "applies_to": ["train", "val"],
+        "flags": {str(b): m for b, m in FLAGS.items()},
+        "other_flags": {str(FLAG_GT_INTERPOLATED): GT_INTERPOLATED},
+        "note": "each recording's first window is dropped, as the publisher meant; its code "
+        "instead drops two fixed positions of the concatenated set (its index bookkeeping "
+        "runs before the indices exist)",
+    }

@@ -20,7 +20,8 @@ window, windows whose ``|dheading_rad|`` exceeds 0.5 rad and their neighbours,
 windows longer than 0.5 m. The publisher's code drops two fixed positions of the
 concatenated set instead of each recording's first window; we do what was
 meant. Dropped windows stay in the Parquet with their reason in ``flags``
-(``flags == 0`` is the clean set; :func:`load_split` filters on it by default).
+(``flags == 0`` is the clean set; :func:`~morpinet_data.dataset.loading.load_split`
+filters on it by default).
 
 Every complete window is kept: the publisher's loop silently drops each
 recording's final window; its first ``M - 3`` windows (stride 1) are ours exactly.
@@ -32,9 +33,9 @@ import json
 import logging
 import os
 import shutil
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -44,17 +45,29 @@ import numpy.typing as npt
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from morpinet_data import __version__
 from morpinet_data.core.arrow import from_numpy, repeat_string
 from morpinet_data.core.arrow import table as arrow_table
 from morpinet_data.core.atomic import atomic_output, check_output_paths
 from morpinet_data.core.memory import keep_freed_memory
-from morpinet_data.dataset.card import card_extras, train_statistics, window_columns, write_readme
+from morpinet_data.dataset.card import dataset_card, train_statistics, window_columns, write_readme
 from morpinet_data.dataset.handoff import synced_for_windows
+from morpinet_data.dataset.loading import SplitTensors, load_split  # re-exported: their home before
 from morpinet_data.dataset.pipeline import CleaningConfig, Pipeline, Recording, WindowConfig
-from morpinet_data.errors import InputFormatError, MorpinetError
+from morpinet_data.dataset.window_format import (  # re-exported: their home before
+    CHANNELS,
+    DATASET_SCHEMA_VERSION,
+    FLAG_DISTANCE,
+    FLAG_FIRST,
+    FLAG_GT_INTERPOLATED,
+    FLAG_HEADING,
+    FLAG_NEIGHBOUR,
+    FLAGS,
+    GT_INTERPOLATED,
+    WINDOW_SCHEMA,
+)
+from morpinet_data.errors import MorpinetError
 from morpinet_data.ingest.published import SAMPLES_PER_EPOCH, load_published, synced_is_current
-from morpinet_data.mcap.synced import SYNCED_IMU_CHANNELS, SyncedRecording
+from morpinet_data.mcap.synced import SyncedRecording
 from morpinet_data.paths import DATASET_CARD, BuildLayout
 from morpinet_data.records import DatasetCard, JSONObject
 
@@ -62,7 +75,12 @@ __all__ = [
     "CHANNELS",
     "DATASET_SCHEMA_VERSION",
     "FLAGS",
+    "FLAG_DISTANCE",
+    "FLAG_FIRST",
     "FLAG_GT_INTERPOLATED",
+    "FLAG_HEADING",
+    "FLAG_NEIGHBOUR",
+    "GT_INTERPOLATED",
     "WINDOW_SCHEMA",
     "SplitTensors",
     "build_dataset",
@@ -75,41 +93,6 @@ __all__ = [
 ]
 
 log = logging.getLogger(__name__)
-
-DATASET_SCHEMA_VERSION = "1"
-CHANNELS = SYNCED_IMU_CHANNELS  # (6,) the order of the window channels
-FLAG_FIRST, FLAG_HEADING, FLAG_NEIGHBOUR, FLAG_DISTANCE = 1, 2, 4, 8
-# Not a cleaning reason (every split; not in FLAGS): the window's ground truth comes from
-# GNSS positions interpolated onto the 10 Hz grid (a bag's GNSS below 10 Hz).
-FLAG_GT_INTERPOLATED = 16
-GT_INTERPOLATED = "GT from GNSS positions interpolated onto the 10 Hz grid (every split)"
-FLAGS = {
-    FLAG_FIRST: "first window of the recording",
-    FLAG_HEADING: "GT heading change above the threshold",
-    FLAG_NEIGHBOUR: "neighbour of a window with a heading change above the threshold",
-    FLAG_DISTANCE: "GT distance above the threshold",
-}
-WINDOW_SCHEMA = pa.schema(
-    [
-        pa.field("recording", pa.string(), nullable=False),
-        pa.field("imu", pa.string(), nullable=False),
-        pa.field("split", pa.string(), nullable=False),
-        pa.field("window", pa.int32(), nullable=False),
-        pa.field("start_epoch", pa.int32(), nullable=False),
-        pa.field("start_ns", pa.int64(), nullable=False),
-        pa.field("samples", pa.list_(pa.float32(), 144), nullable=False),
-        pa.field("dist_m", pa.float64(), nullable=False),
-        pa.field("heading_rad", pa.float64(), nullable=False),
-        pa.field("dheading_rad", pa.float64(), nullable=True),
-        pa.field("flags", pa.int32(), nullable=False),
-    ],
-    metadata={
-        b"samples": b"6 x 24 float32, channel-major: 24 accel x, 24 accel y, 24 accel z (m/s^2), "
-        b"24 gyro x, 24 gyro y, 24 gyro z (rad/s); body frame x forward, y right, z down; uncalibrated",
-        b"heading_rad": b"atan2(dN, dE) in [0, 2pi): from East toward North",
-        b"flags": b"0 = clean; bits: 1 first window, 2 heading change, 4 its neighbour, 8 distance",
-    },
-)
 
 
 def synced_mcap_path(rec: Recording, build: Path) -> Path:
@@ -327,19 +310,8 @@ def _one_recording(args: _Job, compress_threads: int | None = None) -> dict[str,
         write_windows_parquet(table, f)
     samples = synced.imu
     first = next(iter(samples.values()))
-    # Per-channel sums over the clean windows' samples (a sample counts once per
-    # clean window covering it), for the training-split statistics: O(samples).
     clean = w.flags == 0
-    cover = np.zeros(first.shape[0] + 1, dtype=np.int64)
-    np.add.at(cover, SAMPLES_PER_EPOCH * w.start_epoch[clean], 1)
-    np.add.at(cover, SAMPLES_PER_EPOCH * w.start_epoch[clean] + pipe.windows.samples, -1)
-    weight = np.cumsum(cover[:-1]).astype(np.float64)
-    sums = np.zeros(6)
-    sumsq = np.zeros(6)
-    for a in samples.values():
-        sums += weight @ a
-        sumsq += weight @ (a * a)
-    count = int(weight.sum()) * len(samples)
+    sums, sumsq, count = _clean_sample_sums(samples, w.start_epoch[clean], pipe.windows.samples)
     return {
         "name": rec.name,
         "split": rec.split,
@@ -365,6 +337,27 @@ def _one_recording(args: _Job, compress_threads: int | None = None) -> dict[str,
         "_n": count,
         "_columns": window_columns(table, rec.split),  # the card's statistics (card_extras)
     }
+
+
+def _clean_sample_sums(
+    samples: dict[str, npt.NDArray[np.float64]],
+    clean_start_epoch: npt.NDArray[np.int64],
+    window_samples: int,
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], int]:
+    """Per-channel sums and sums of squares (6,) over the clean windows' samples of every
+    IMU (a sample counts once per clean window covering it), and their count, for the
+    training-split normalization: O(samples)."""
+    first = next(iter(samples.values()))
+    cover = np.zeros(first.shape[0] + 1, dtype=np.int64)
+    np.add.at(cover, SAMPLES_PER_EPOCH * clean_start_epoch, 1)
+    np.add.at(cover, SAMPLES_PER_EPOCH * clean_start_epoch + window_samples, -1)
+    weight = np.cumsum(cover[:-1]).astype(np.float64)
+    sums = np.zeros(6)
+    sumsq = np.zeros(6)
+    for a in samples.values():
+        sums += weight @ a
+        sumsq += weight @ (a * a)
+    return sums, sumsq, int(weight.sum()) * len(samples)
 
 
 class _TrainStatistics:
@@ -441,7 +434,43 @@ def build_dataset(
     if stage.exists():
         shutil.rmtree(stage)
     # (A published recording is available only with a dataset root: pipe.data_root.)
-    data_root = pipe.data_root if import_published else None
+    jobs_list = _plan_jobs(pipe, recs, build, stage, pipe.data_root if import_published else None)
+    (stage / "windows").mkdir(parents=True)
+    early = _TrainStatistics([r.name for r in recs if r.split == "train"], pipe.windows.samples)
+
+    def done(res: dict[str, Any]) -> None:  # each result as it comes, on any engine
+        early.add(res)
+        if progress:
+            progress(res["name"])
+
+    try:
+        results = _run_jobs(jobs_list, jobs, engine, done)
+        order = {r.name: i for i, r in enumerate(recs)}
+        results.sort(key=lambda r: order[r["name"]])
+        card = dataset_card(stage, pipe, results, early.result())
+        card.write(stage / DATASET_CARD)
+        write_readme(stage, card)
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        raise
+    finally:
+        early.pool.shutdown(cancel_futures=True)
+    _swap_in(stage, out)
+    return card
+
+
+def _plan_jobs(
+    pipe: Pipeline, recs: Sequence[Recording], build: Path, stage: Path, data_root: Path | None
+) -> list[_Job]:
+    """One job per recording, largest input first (so the workers, threads or Ray tasks,
+    finish together); its Parquet goes to ``stage/windows/``.
+
+    With ``data_root``, a published recording whose synced MCAP is missing or older than
+    its arrays is imported by its job (the arrays' shapes checked here, before any work).
+
+    Raises:
+        MorpinetError: a recording's synced MCAP is missing (and not imported).
+    """
     jobs_list: list[_Job] = []
     size: dict[str, int] = {}  # bytes of each job's input (the arrays it imports, or its MCAP)
     for r in recs:
@@ -461,44 +490,40 @@ def build_dataset(
             size[r.name] = mcap.stat().st_size
         parquet = str(stage / "windows" / f"{r.slug}.parquet")
         jobs_list.append((r, str(mcap), parquet, pipe, root))
-    (stage / "windows").mkdir(parents=True)
-    results: list[dict[str, Any]] = []
-    # Largest first, so the workers (threads or Ray tasks) finish together; the
-    # results are put back in the pipeline's order below.
+    # The results are put back in the pipeline's order by build_dataset.
     jobs_list.sort(key=lambda j: -size[j[0].name])
-    early = _TrainStatistics([r.name for r in recs if r.split == "train"], pipe.windows.samples)
+    return jobs_list
 
-    def done(res: dict[str, Any]) -> None:  # each result as it comes, on any engine
-        early.add(res)
-        if progress:
-            progress(res["name"])
 
-    try:
-        if engine is not None:  # one task per recording
-            results = engine.map(_one_recording, jobs_list, done)
-        else:
-            # Threads cost nothing to start (a spawned process re-imports everything:
-            # with the MCAPs in CDR, 3.3-3.7 s against 2.3 s for the paper's 18 MCAPs
-            # without hand-offs). With several, each compresses its own MCAP's chunks
-            # (they fill the cores already: more threads would only take turns).
-            one = partial(
-                _one_recording,
-                compress_threads=1 if jobs > 1 and len(jobs_list) > 1 else None,
-            )
-            with ThreadPoolExecutor(max_workers=max(1, jobs)) as threads:
-                for res in threads.map(one, jobs_list):
-                    results.append(res)
-                    done(res)
-        order = {r.name: i for i, r in enumerate(recs)}
-        results.sort(key=lambda r: order[r["name"]])
-        card = _typed_card(stage, pipe, results, early.result())
-        card.write(stage / DATASET_CARD)
-        write_readme(stage, card)
-    except BaseException:
-        shutil.rmtree(stage, ignore_errors=True)
-        raise
-    finally:
-        early.pool.shutdown(cancel_futures=True)
+def _run_jobs(
+    jobs_list: list[_Job],
+    jobs: int,
+    engine: Any,
+    done: Callable[[dict[str, Any]], None],
+) -> list[dict[str, Any]]:
+    """Each job's :func:`_one_recording` result, in the jobs' order; ``done`` of each as
+    it comes. ``engine``: one task per recording; else ``jobs`` threads."""
+    if engine is not None:
+        results: list[dict[str, Any]] = engine.map(_one_recording, jobs_list, done)
+        return results
+    # Threads cost nothing to start (a spawned process re-imports everything:
+    # with the MCAPs in CDR, 3.3-3.7 s against 2.3 s for the paper's 18 MCAPs
+    # without hand-offs). With several, each compresses its own MCAP's chunks
+    # (they fill the cores already: more threads would only take turns).
+    one = partial(
+        _one_recording,
+        compress_threads=1 if jobs > 1 and len(jobs_list) > 1 else None,
+    )
+    results = []
+    with ThreadPoolExecutor(max_workers=max(1, jobs)) as threads:
+        for res in threads.map(one, jobs_list):
+            results.append(res)
+            done(res)
+    return results
+
+
+def _swap_in(stage: Path, out: Path) -> None:
+    """Replace ``out`` (if any) by the finished ``stage`` folder."""
     if out.exists():
         old = out.parent / f".{out.name}.old"
         shutil.rmtree(old, ignore_errors=True)
@@ -508,225 +533,3 @@ def build_dataset(
     else:
         out.parent.mkdir(parents=True, exist_ok=True)
         os.replace(stage, out)
-    return card
-
-
-def _typed_card(
-    stage: Path, pipe: Pipeline, results: list[dict[str, Any]], train: JSONObject
-) -> DatasetCard:
-    """The card with its features, rates, statistics and file hashes, as a typed record.
-
-    ``train``: :func:`train_statistics` of the training split's tables."""
-    doc = _dataset_card(pipe, results)
-    columns = [r["_columns"] for r in results]
-    doc.update(card_extras(stage, doc["recordings"], pipe.windows.samples, columns, train))
-    return DatasetCard.from_dict(doc, "dataset.json")
-
-
-def _dataset_card(pipe: Pipeline, results: list[dict[str, Any]]) -> dict[str, Any]:
-    train = [r for r in results if r["split"] == "train"]
-    n = sum(r["_n"] for r in train)
-    if n:
-        s = np.sum([r["_sum"] for r in train], axis=0)
-        ss = np.sum([r["_sumsq"] for r in train], axis=0)
-        mean = s / n
-        std = np.sqrt(np.maximum(ss / n - mean**2, 0.0))
-        norm = {
-            "split": "train",
-            "over": "clean windows' samples, every IMU",
-            "samples": int(n),
-            "channels": list(CHANNELS),
-            "mean": [round(float(v), 9) for v in mean],
-            "std": [round(float(v), 9) for v in std],
-        }
-    else:
-        norm = {"split": "train", "samples": 0, "note": "no training split in this pipeline"}
-    splits: dict[str, Any] = {}
-    for r in results:
-        sp = splits.setdefault(
-            r["split"],
-            {
-                "recordings": [],
-                "windows_before": 0,
-                "windows_after": 0,
-                "rows_before": 0,
-                "rows_after": 0,
-                "covered_s_before": 0.0,
-                "covered_s_after": 0.0,
-                "gt_interpolated_windows": 0,
-            },
-        )
-        sp["recordings"].append(r["name"])
-        for key in (
-            "windows_before",
-            "windows_after",
-            "rows_before",
-            "rows_after",
-            "gt_interpolated_windows",
-        ):
-            sp[key] += r[key]
-        for key in ("covered_s_before", "covered_s_after"):
-            sp[key] = round(sp[key] + r[key], 3)
-    return {
-        "schema_version": DATASET_SCHEMA_VERSION,
-        "tool": "morpinet-data",
-        "tool_version": __version__,
-        "pipeline": {
-            "name": pipe.name,
-            "file": pipe.path.name,
-            "definition_sha256": pipe.dataset_sha256,
-            "definition": "sha256 of the recordings, windows and cleaning sections (canonical JSON)",
-        },
-        "window": {
-            "samples": pipe.windows.samples,
-            "epochs": pipe.windows.epochs,
-            "duration_s": pipe.windows.samples / 120,
-            "stride_epochs": {
-                "train": pipe.windows.train_stride_epochs,
-                "val": pipe.windows.train_stride_epochs,
-                "other": pipe.windows.test_stride_epochs,
-            },
-            "target": "GT between RTK epochs k and k + epochs; IMU samples 12k .. 12k + samples",
-        },
-        "units": {
-            "samples": "accel m/s^2, gyro rad/s",
-            "dist_m": "m",
-            "heading_rad": "rad",
-            "dheading_rad": "rad",
-            "start_ns": "ns on the recording's time base",
-        },
-        "frames": {"imu": "body: x forward, y right, z down", "gt": "local NED (horizontal N, E)"},
-        "conventions": {
-            "samples": "fixed_size_list<float32>[144], channel-major: 24 accel x, 24 accel y, "
-            "24 accel z, 24 gyro x, 24 gyro y, 24 gyro z; uncalibrated (raw synced values)",
-            "heading_rad": "atan2(dN, dE) in [0, 2pi): the angle from East toward North (publisher's)",
-            "dheading_rad": "heading_rad minus the previous window's, wrapped to (-pi, pi]; null for "
-            "a segment's first window",
-            "windows": "never cross a recording boundary, a rejected span or a static span",
-            "final_window": "kept (the publisher's loop drops each recording's last window)",
-        },
-        "cleaning": {
-            **asdict(pipe.cleaning),
-            "applies_to": ["train", "val"],
-            "flags": {str(b): m for b, m in FLAGS.items()},
-            "other_flags": {str(FLAG_GT_INTERPOLATED): GT_INTERPOLATED},
-            "note": "each recording's first window is dropped, as the publisher meant; its code "
-            "instead drops two fixed positions of the concatenated set (its index bookkeeping "
-            "runs before the indices exist)",
-        },
-        "splits": splits,
-        "recordings": [{k: v for k, v in r.items() if not k.startswith("_")} for r in results],
-        "missing": [
-            {"name": r.name, "split": r.split, "reason": r.missing, "note": r.note}
-            for r in pipe.recordings
-            if r.missing is not None
-        ],
-        "normalization": norm,
-    }
-
-
-# ---------------------------------------------------------------------------
-# Loading
-
-
-@dataclass(frozen=True)
-class SplitTensors:
-    """One split's windows as tensors (no copy through Python lists).
-
-    Attributes:
-        x: float32 (N, 6, 24): accel m/s^2 then gyro rad/s, body frame.
-        dist_m: float32 (N,) GT distance.
-        heading_rad: float64 (N,) GT heading (from East toward North).
-        recording, imu: (N,) numpy string arrays.
-        window, start_epoch: (N,) int32.
-    """
-
-    x: Any
-    dist_m: Any
-    heading_rad: npt.NDArray[np.float64]
-    recording: npt.NDArray[np.str_]
-    imu: npt.NDArray[np.str_]
-    window: npt.NDArray[np.int32]
-    start_epoch: npt.NDArray[np.int32]
-
-
-def _bad_window_file(root: Path, exc: BaseException) -> InputFormatError:
-    """The window Parquet file of ``root`` that cannot be read (or the folder)."""
-    detail = " ".join(str(exc).split())[:160]
-    for f in sorted(root.glob("*.parquet")):
-        try:
-            schema = pq.read_schema(f)
-            pq.read_metadata(f)
-        except Exception as e:  # a parser's failure on a corrupt file
-            what = " ".join(str(e).split())[:160]
-            return InputFormatError(f, None, f"not a readable Parquet window file ({what})")
-        if not schema.equals(WINDOW_SCHEMA, check_metadata=False):
-            return InputFormatError(
-                f, None, "Parquet columns differ from the window schema (not written by windows)"
-            )
-    return InputFormatError(root, None, f"window files cannot be read ({detail})")
-
-
-def load_split(
-    dataset_dir: Path,
-    split: str | Sequence[str],
-    recordings: Sequence[str] | None = None,
-    clean: bool = True,
-) -> SplitTensors:
-    """Load windows of ``split`` from a dataset directory as torch tensors.
-
-    Args:
-        dataset_dir: ``build/datasets/<pipeline>`` (with ``windows/`` and ``dataset.json``).
-        split: a split name or several.
-        recordings: only these recordings (default: all of the split).
-        clean: only windows with ``flags == 0``.
-
-    Raises:
-        InputFormatError: no such dataset or it has no windows for the request.
-    """
-    import pyarrow.dataset as pads  # imports pandas (0.3 s): only where windows are loaded
-    import torch
-
-    root = Path(dataset_dir) / "windows"
-    if not root.is_dir():
-        raise InputFormatError(dataset_dir, None, "no windows/ folder: not a dataset directory")
-    splits = [split] if isinstance(split, str) else list(split)
-    flt = pads.field("split").isin(splits)
-    if recordings is not None:
-        flt = flt & pads.field("recording").isin(list(recordings))
-    flt_all = flt
-    if clean:
-        flt = flt & (pads.field("flags") == 0)
-    try:
-        table = pads.dataset(root, format="parquet", schema=WINDOW_SCHEMA).to_table(filter=flt)
-    except (pa.ArrowException, OSError, ValueError) as exc:
-        raise _bad_window_file(root, exc) from None
-    if table.num_rows == 0:
-        which = f" of recording(s) {', '.join(recordings)}" if recordings is not None else ""
-        flagged = (
-            pads.dataset(root, format="parquet", schema=WINDOW_SCHEMA).count_rows(filter=flt_all)
-            if clean
-            else 0
-        )
-        if flagged:
-            why = f"all {flagged} (a row per IMU) are flagged by the cleaning (flags != 0)"
-        elif recordings is not None:
-            why = "the dataset has none of them in that split"
-        else:
-            why = f"the pipeline needs recordings with split: {splits[0]}"
-        raise InputFormatError(
-            dataset_dir, None, f"no windows{which} in split {' or '.join(splits)}: {why}"
-        )
-    samples = table.column("samples").combine_chunks()
-    # One memcpy from the Arrow buffer (read-only) into a writable tensor.
-    flat = np.array(samples.values.to_numpy(zero_copy_only=True))
-    x = torch.from_numpy(flat.reshape(-1, 6, 24))
-    return SplitTensors(
-        x=x,
-        dist_m=torch.from_numpy(table.column("dist_m").to_numpy().astype(np.float32)),
-        heading_rad=table.column("heading_rad").to_numpy(),
-        recording=table.column("recording").to_numpy(zero_copy_only=False).astype(str),
-        imu=table.column("imu").to_numpy(zero_copy_only=False).astype(str),
-        window=table.column("window").to_numpy(),
-        start_epoch=table.column("start_epoch").to_numpy(),
-    )

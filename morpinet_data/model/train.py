@@ -31,16 +31,14 @@ blocks of 2048 windows on the same threads (:func:`validation_errors`).
 With ``checkpoint_dir``, every epoch writes ``curve.csv`` (the curve so far) and
 ``checkpoint.pt`` (model, optimizer, scheduler, best state, curve and the torch RNG
 state, the dropout generator's included; with ``checkpoint.json`` describing it), each
-atomically. ``resume=True`` continues from it: the same final weights, byte for byte,
-as a run that was never interrupted (the RNG stream, batch order and arithmetic are
-the same).
+atomically (:mod:`morpinet_data.model.checkpoint`). ``resume=True`` continues from
+it: the same final weights, byte for byte, as a run that was never interrupted (the
+RNG stream, batch order and arithmetic are the same).
 """
 
 from __future__ import annotations
 
-import csv
 import functools
-import hashlib
 import io
 import itertools
 import json
@@ -48,7 +46,7 @@ import logging
 import operator
 import time
 from collections.abc import Callable, Iterable
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
 
@@ -57,7 +55,8 @@ import numpy as np
 from morpinet_data import __version__
 from morpinet_data.core.atomic import atomic_output, make_parent_dirs
 from morpinet_data.core.memory import keep_freed_memory
-from morpinet_data.errors import MorpinetError, error_detail, reading
+from morpinet_data.errors import MorpinetError, reading
+from morpinet_data.model.checkpoint import Checkpoints, RunState, cloned_state, write_curve_csv
 from morpinet_data.model.config import TrainConfig  # re-exported: its home before
 from morpinet_data.model.result import TrainResult  # re-exported: its home before
 from morpinet_data.paths import (
@@ -68,21 +67,20 @@ from morpinet_data.paths import (
     MODEL_CARD,
     WEIGHTS,
 )
-from morpinet_data.records import Checkpoint, ModelCard
+from morpinet_data.records import ModelCard
 
 if TYPE_CHECKING:
     from concurrent.futures import ThreadPoolExecutor
 
     import torch
 
+    from morpinet_data.dataset.loading import SplitTensors
     from morpinet_data.model.dnet import DNet
 
 __all__ = ["TrainConfig", "TrainResult", "train_dnet"]
 
 T = TypeVar("T")
 R = TypeVar("R")
-
-CURVE_COLUMNS = ("epoch", "train_l1_m", "val_l1_m", "val_rmse_m", "lr")
 
 log = logging.getLogger(__name__)
 
@@ -112,78 +110,6 @@ def optimizer_and_scheduler(
         min_lr=cfg.min_lr,
     )
     return opt, sched
-
-
-def config_sha256(cfg: TrainConfig) -> str:
-    """Hash of the settings a checkpoint belongs to (all but ``epochs``: a run may be extended)."""
-    doc = {k: v for k, v in asdict(cfg).items() if k != "epochs"}
-    return hashlib.sha256(json.dumps(doc, sort_keys=True, default=list).encode()).hexdigest()
-
-
-def write_curve_csv(curve: list[dict[str, float]], path: Path) -> None:
-    """The training curve as CSV (one row per epoch; L1 and RMSE in m), atomically."""
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(CURVE_COLUMNS)
-    for r in curve:
-        w.writerow([int(r["epoch"]), *(repr(float(r[c])) for c in CURVE_COLUMNS[1:])])
-    with atomic_output(path) as f:
-        f.write(buf.getvalue().encode())
-
-
-def _save_checkpoint(folder: Path, state: dict[str, Any], meta: dict[str, Any]) -> None:
-    import torch
-
-    buf = io.BytesIO()
-    torch.save({**state, "meta": meta}, buf)
-    blob = buf.getvalue()
-    with atomic_output(folder / CHECKPOINT) as f:
-        f.write(blob)
-    Checkpoint(
-        schema_version="1",
-        epochs_done=int(meta["epochs_done"]),
-        epochs_total=int(meta["epochs_total"]),
-        config_sha256=str(meta["config_sha256"]),
-        dataset_json_sha256=str(meta["dataset_json_sha256"]),
-        checkpoint_sha256=hashlib.sha256(blob).hexdigest(),
-    ).write(folder / CHECKPOINT_META)
-
-
-def _load_checkpoint(folder: Path, cfg: TrainConfig, dataset_sha: str) -> dict[str, Any] | None:
-    """The checkpoint in ``folder`` if any; refuses one of another run."""
-    import torch
-
-    path = folder / CHECKPOINT
-    if not path.exists():
-        return None
-    try:
-        state: dict[str, Any] = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # a truncated or foreign file
-        raise MorpinetError(
-            f"{path}: not a readable training checkpoint ({error_detail(exc)})"
-        ) from None
-    meta = state.get("meta") if isinstance(state, dict) else None
-    if not isinstance(meta, dict) or not isinstance(meta.get("epochs_done"), int):
-        raise MorpinetError(
-            f"{path}: not a training checkpoint of this tool (no 'meta' record with "
-            "'epochs_done'); remove it or train without --resume"
-        )
-    if meta.get("config_sha256") != config_sha256(cfg):
-        raise MorpinetError(
-            f"{path}: checkpoint of other training settings (config sha256 "
-            f"{str(meta.get('config_sha256'))[:12]}, expected {config_sha256(cfg)[:12]}); "
-            "remove it or train without --resume"
-        )
-    if meta.get("dataset_json_sha256") != dataset_sha:
-        raise MorpinetError(
-            f"{path}: checkpoint of another dataset (dataset.json changed); "
-            "remove it or train without --resume"
-        )
-    if int(meta["epochs_done"]) > cfg.epochs:
-        raise MorpinetError(
-            f"{path}: checkpoint at epoch {meta['epochs_done']}, beyond --epochs {cfg.epochs}"
-        )
-    return state
 
 
 class _BatchParts:
@@ -299,6 +225,37 @@ def deterministic_torch(threads: int) -> None:
     deterministic(threads)
 
 
+@dataclass(frozen=True)
+class _TrainingData:
+    """The training split's windows and its train/validation partition.
+
+    ``split``: every clean training window (:func:`~morpinet_data.dataset.loading.load_split`);
+    ``tr_idx``, ``va_idx``: its training and validation rows (numpy); ``tr_rows``: the
+    training rows as an int64 tensor, batches are gathered from ``split`` by it (no copy
+    of the training windows); ``x_va``, ``y_va``: the validation windows and distances (m).
+    """
+
+    split: SplitTensors
+    tr_idx: np.ndarray
+    va_idx: np.ndarray
+    tr_rows: torch.Tensor
+    x_va: torch.Tensor
+    y_va: torch.Tensor
+
+    @classmethod
+    def load(cls, dataset_dir: Path, cfg: TrainConfig) -> _TrainingData:
+        import torch
+
+        from morpinet_data.dataset.loading import load_split
+
+        data = load_split(dataset_dir, "train")
+        tr_idx, va_idx = _split_indices(int(data.x.shape[0]), data.recording, cfg)
+        # Batches are gathered from the loaded rows by their training index (no copy of
+        # the training split: the same batches).
+        tr_rows = torch.from_numpy(np.asarray(tr_idx, np.int64))
+        return cls(data, tr_idx, va_idx, tr_rows, data.x[va_idx], data.dist_m[va_idx])
+
+
 @keep_freed_memory()
 def train_dnet(
     dataset_dir: Path,
@@ -329,131 +286,123 @@ def train_dnet(
         log.info("torch in this process runs other kernels: training in a pinned child process")
         return train_in_child(dataset_dir, cfg, progress, init_state, checkpoint_dir, resume)
     import torch
-    from torch.nn import functional
 
-    from morpinet_data.dataset.windows import load_split
     from morpinet_data.model.dnet import DNet
 
     torch.manual_seed(cfg.seed)
-    data = load_split(dataset_dir, "train")
-    tr_idx, va_idx = _split_indices(int(data.x.shape[0]), data.recording, cfg)
-    # Batches are gathered from the loaded rows by their training index (no copy of
-    # the training split: the same batches).
-    tr_rows = torch.from_numpy(np.asarray(tr_idx, np.int64))
-    x_va, y_va = data.x[va_idx], data.dist_m[va_idx]
+    data = _TrainingData.load(dataset_dir, cfg)
     model = DNet()
     model.seed_dropout(cfg.seed)
     if init_state is not None:
         model.load_state_dict(init_state)
     opt, sched = optimizer_and_scheduler(model, cfg)
-    curve: list[dict[str, float]] = []
-    best = (float("inf"), 0, {k: v.clone() for k, v in model.state_dict().items()})
+    run = RunState(curve=[], best=(float("inf"), 0, cloned_state(model)))
     t0 = time.perf_counter()
-    n = int(tr_rows.shape[0])
-    start, spent = 0, 0.0
-    ck_meta: dict[str, Any] = {}
-    if checkpoint_dir is not None:
-        from morpinet_data.core.digest import sha256_file
-
-        checkpoint_dir = Path(checkpoint_dir)
-        checkpoint_dir.mkdir(parents=True, exist_ok=True)
-        ck_meta = {
-            "epochs_total": cfg.epochs,
-            "config_sha256": config_sha256(cfg),
-            "dataset_json_sha256": sha256_file(Path(dataset_dir) / "dataset.json"),
-        }
-        ck = (
-            _load_checkpoint(checkpoint_dir, cfg, ck_meta["dataset_json_sha256"])
-            if resume
-            else None
-        )
-        if ck is not None:
-            model.load_state_dict(ck["model"])
-            opt.load_state_dict(ck["optimizer"])
-            sched.load_state_dict(ck["scheduler"])
-            torch.set_rng_state(ck["torch_rng"])
-            model.dropout_state = ck["dropout_rng"]
-            best = (ck["best_val"], ck["best_epoch"], ck["best_state"])
-            curve = list(ck["curve"])
-            start, spent = int(ck["meta"]["epochs_done"]), float(ck["seconds"])
-            log.info("resuming from %s at epoch %d", checkpoint_dir / CHECKPOINT, start + 1)
+    ck = None if checkpoint_dir is None else Checkpoints.open(checkpoint_dir, dataset_dir, cfg)
+    if ck is not None and resume:
+        ck.resume(cfg, model, opt, sched, run)
     # Each batch in cfg.batch_split fixed parts, each part's gradient on its own thread
     # (1 torch thread each), summed in part order: the same bits on any number of cores.
     parts = _BatchParts(model, cfg.batch_split) if cfg.batch_split > 1 else None
     try:
-        for epoch in range(start, cfg.epochs):
-            model.train()
-            gen = torch.Generator().manual_seed(cfg.seed * 100_003 + epoch)
-            perm = torch.randperm(n, generator=gen)
-            total = 0.0
-            for i in range(0, n, cfg.batch_size):
-                idx = perm[i : i + cfg.batch_size]
-                opt.zero_grad(set_to_none=True)
-                # index_select: the same rows as x[rows], copied ~2.5x faster (no advanced indexing)
-                rows = torch.index_select(tr_rows, 0, idx)
-                xb = torch.index_select(data.x, 0, rows)
-                yb = torch.index_select(data.dist_m, 0, rows)
-                if parts is None:
-                    loss = functional.l1_loss(model(xb).squeeze(1), yb)
-                    loss.backward()  # type: ignore[no-untyped-call]
-                    batch_l1 = float(loss.detach())
-                else:
-                    batch_l1 = parts.step(xb, yb)
-                opt.step()
-                total += batch_l1 * idx.numel()
-            train_loss = total / n
+        for epoch in range(run.start, cfg.epochs):
+            train_loss = _train_epoch(model, opt, data, cfg, epoch, parts)
             sched.step(train_loss)
-            model.eval()
-            err = validation_errors(model, x_va, y_va, parts.pool if parts else None)
-            val_l1 = float(err.abs().mean())
-            row = {
-                "epoch": epoch + 1,
-                "train_l1_m": train_loss,
-                "val_l1_m": val_l1,
-                "val_rmse_m": float(err.pow(2).mean().sqrt()),
-                "lr": float(opt.param_groups[0]["lr"]),
-            }
-            curve.append(row)
-            if val_l1 < best[0]:
-                best = (val_l1, epoch + 1, {k: v.clone() for k, v in model.state_dict().items()})
-            if checkpoint_dir is not None:
-                write_curve_csv(curve, checkpoint_dir / CURVE_CSV)
-                _save_checkpoint(
-                    checkpoint_dir,
-                    {
-                        "model": model.state_dict(),
-                        "optimizer": opt.state_dict(),
-                        "scheduler": sched.state_dict(),
-                        "torch_rng": torch.get_rng_state(),
-                        "dropout_rng": model.dropout_state,
-                        "best_val": best[0],
-                        "best_epoch": best[1],
-                        "best_state": best[2],
-                        "curve": curve,
-                        "seconds": spent + time.perf_counter() - t0,
-                    },
-                    {**ck_meta, "epochs_done": epoch + 1},
-                )
+            row = _epoch_row(model, data, epoch, train_loss, opt, parts.pool if parts else None)
+            run.record(row, model)
+            if ck is not None:
+                ck.save(model, opt, sched, run, epoch + 1, run.spent_s + time.perf_counter() - t0)
             if progress:
                 progress(epoch + 1, row)
     finally:
         if parts is not None:
             parts.close()
-    chosen = select_epoch(model, best, cfg)
+    return _selected_result(model, data, run, cfg, path.to_record(), t0)
+
+
+def _train_epoch(
+    model: DNet,
+    opt: torch.optim.Adam,
+    data: _TrainingData,
+    cfg: TrainConfig,
+    epoch: int,
+    parts: _BatchParts | None,
+) -> float:
+    """One pass over the training windows in the order of (seed, epoch), one optimizer
+    step per batch; the epoch's mean L1 (m)."""
+    import torch
+    from torch.nn import functional
+
+    model.train()
+    n = int(data.tr_rows.shape[0])
+    gen = torch.Generator().manual_seed(cfg.seed * 100_003 + epoch)
+    perm = torch.randperm(n, generator=gen)
+    total = 0.0
+    for i in range(0, n, cfg.batch_size):
+        idx = perm[i : i + cfg.batch_size]
+        opt.zero_grad(set_to_none=True)
+        # index_select: the same rows as x[rows], copied ~2.5x faster (no advanced indexing)
+        rows = torch.index_select(data.tr_rows, 0, idx)
+        xb = torch.index_select(data.split.x, 0, rows)
+        yb = torch.index_select(data.split.dist_m, 0, rows)
+        if parts is None:
+            loss = functional.l1_loss(model(xb).squeeze(1), yb)
+            loss.backward()  # type: ignore[no-untyped-call]
+            batch_l1 = float(loss.detach())
+        else:
+            batch_l1 = parts.step(xb, yb)
+        opt.step()
+        total += batch_l1 * idx.numel()
+    return total / n
+
+
+def _epoch_row(
+    model: DNet,
+    data: _TrainingData,
+    epoch: int,
+    train_loss: float,
+    opt: torch.optim.Adam,
+    pool: ThreadPoolExecutor | None,
+) -> dict[str, float]:
+    """The curve row of the 0-based ``epoch``: its training L1 and the validation L1 and
+    RMSE (m) of the model now (put in eval mode), and the learning rate for the next."""
+    model.eval()
+    err = validation_errors(model, data.x_va, data.y_va, pool)
+    return {
+        "epoch": epoch + 1,
+        "train_l1_m": train_loss,
+        "val_l1_m": float(err.abs().mean()),
+        "val_rmse_m": float(err.pow(2).mean().sqrt()),
+        "lr": float(opt.param_groups[0]["lr"]),
+    }
+
+
+def _selected_result(
+    model: DNet,
+    data: _TrainingData,
+    run: RunState,
+    cfg: TrainConfig,
+    numerics: dict[str, Any],
+    t0: float,
+) -> TrainResult:
+    """The result with the selected weights in ``model`` (:func:`select_epoch`) and their
+    validation; ``t0``: when this process's training began (``time.perf_counter``)."""
+    chosen = select_epoch(model, run.best, cfg)
+    curve = run.curve
     if 1 <= chosen <= len(curve):  # the selected weights' validation, as measured at that epoch
         val_l1, val_rmse = curve[chosen - 1]["val_l1_m"], curve[chosen - 1]["val_rmse_m"]
     else:  # no epoch improved on the initial weights (selected): validate those
-        err = validation_errors(model, x_va, y_va)
+        err = validation_errors(model, data.x_va, data.y_va)
         val_l1, val_rmse = float(err.abs().mean()), float(err.pow(2).mean().sqrt())
     return TrainResult(
         model=model,
         curve=curve,
         best_epoch=chosen,
         val_metrics={"val_l1_m": val_l1, "val_rmse_m": val_rmse, "epoch": chosen},
-        seconds=spent + time.perf_counter() - t0,
-        windows={"train": int(tr_idx.size), "val": int(va_idx.size)},
-        resumed_from=start,
-        numerics=path.to_record(),
+        seconds=run.spent_s + time.perf_counter() - t0,
+        windows={"train": int(data.tr_idx.size), "val": int(data.va_idx.size)},
+        resumed_from=run.start,
+        numerics=numerics,
     )
 
 
@@ -544,7 +493,6 @@ def save_model(
 
 
 def _plot_curve(curve: list[dict[str, float]], best: int, path: Path) -> None:
-    import io
 
     import matplotlib
 

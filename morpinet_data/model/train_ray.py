@@ -28,14 +28,19 @@ import json
 import logging
 import tempfile
 import time
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from morpinet_data.errors import MorpinetError
 from morpinet_data.model.train import TrainConfig, TrainResult
 from morpinet_data.records import ModelCard
 from morpinet_data.scale.engine import Engine, init_ray, require_ray
+
+if TYPE_CHECKING:
+    import torch
+
+    from morpinet_data.model.dnet import DNet
 
 __all__ = ["engine_record", "save_ray_model", "train_dnet_ray"]
 
@@ -48,14 +53,11 @@ def _worker_loop(config: dict[str, Any]) -> None:  # pragma: no cover - runs in 
     """``train_loop_per_worker``: one DDP worker (see the module docstring)."""
     import ray.train
     import torch
-    import torch.distributed as dist
     from ray.train.torch import prepare_model
-    from torch.nn import functional
 
-    from morpinet_data.dataset.windows import load_split
     from morpinet_data.model import numerics
     from morpinet_data.model.dnet import DNet
-    from morpinet_data.model.train import _split_indices, optimizer_and_scheduler, select_epoch
+    from morpinet_data.model.train import optimizer_and_scheduler, select_epoch
 
     cfg = TrainConfig(**{**config["cfg"], "val_recordings": tuple(config["cfg"]["val_recordings"])})
     ctx = ray.train.get_context()
@@ -63,10 +65,7 @@ def _worker_loop(config: dict[str, Any]) -> None:  # pragma: no cover - runs in 
     # A worker is a fresh process: the pinned path can be set here, before any operation.
     path = numerics.apply(cfg.numerics, config["threads"])
     torch.manual_seed(cfg.seed)  # the same initial weights as local training
-    data = load_split(Path(config["dataset_dir"]), "train")
-    tr_idx, va_idx = _split_indices(int(data.x.shape[0]), data.recording, cfg)
-    x_tr, y_tr = data.x[tr_idx], data.dist_m[tr_idx]
-    x_va, y_va = data.x[va_idx[rank::world]], data.dist_m[va_idx[rank::world]]
+    data = _WorkerData.load(Path(config["dataset_dir"]), cfg, rank, world)
     net = DNet()
     if config.get("init_state") is not None:
         net.load_state_dict(config["init_state"])
@@ -76,64 +75,123 @@ def _worker_loop(config: dict[str, Any]) -> None:  # pragma: no cover - runs in 
     net.seed_dropout(cfg.seed)
     model = prepare_model(net)  # DistributedDataParallel on CPU (gloo)
     opt, sched = optimizer_and_scheduler(model, cfg)
-
-    def summed(*values: float) -> list[float]:
-        t = torch.tensor(values, dtype=torch.float64)
-        dist.all_reduce(t, op=dist.ReduceOp.SUM)
-        return [float(v) for v in t]
-
     curve: list[dict[str, float]] = []
     best = (float("inf"), 0, {k: v.clone() for k, v in net.state_dict().items()})
-    n, n_va = int(x_tr.shape[0]), int(va_idx.size)
     t0 = time.perf_counter()
     for epoch in range(cfg.epochs):
-        model.train()
-        gen = torch.Generator().manual_seed(cfg.seed * 100_003 + epoch)  # as train_dnet
-        perm = torch.randperm(n, generator=gen)
-        total = 0.0
-        for i in range(0, n, cfg.batch_size):
-            idx = perm[i : i + cfg.batch_size]
-            mine = idx[rank::world]
-            net.dropout_rows = (int(idx.numel()), rank, world)
-            opt.zero_grad(set_to_none=True)
-            l1_sum = functional.l1_loss(model(x_tr[mine]).squeeze(1), y_tr[mine], reduction="sum")
-            (l1_sum * (world / idx.numel())).backward()  # DDP mean -> the global batch mean
-            opt.step()
-            total += float(l1_sum.detach())
-        net.dropout_rows = None
-        (train_sum,) = summed(total)
-        train_loss = train_sum / n
+        train_loss = _worker_epoch(model, net, opt, data, cfg, epoch, rank, world)
         sched.step(train_loss)
         net.eval()
-        with torch.no_grad():
-            err = net(x_va).squeeze(1) - y_va
-        abs_sum, sq_sum = summed(float(err.abs().double().sum()), float(err.double().pow(2).sum()))
+        val_l1, val_rmse = _worker_validation(net, data)
         row = {
             "epoch": epoch + 1,
             "train_l1_m": train_loss,
-            "val_l1_m": abs_sum / n_va,
-            "val_rmse_m": (sq_sum / n_va) ** 0.5,
+            "val_l1_m": val_l1,
+            "val_rmse_m": val_rmse,
             "lr": float(opt.param_groups[0]["lr"]),
         }
         curve.append(row)
         if row["val_l1_m"] < best[0]:
             best = (row["val_l1_m"], epoch + 1, {k: v.clone() for k, v in net.state_dict().items()})
     chosen = select_epoch(net, best, cfg)
-    with torch.no_grad():
-        err = net(x_va).squeeze(1) - y_va
-    abs_sum, sq_sum = summed(float(err.abs().double().sum()), float(err.double().pow(2).sum()))
+    val_l1, val_rmse = _worker_validation(net, data)
     result: dict[str, Any] = {
         "curve": curve,
         "best_epoch": chosen,
-        "val_metrics": {
-            "val_l1_m": abs_sum / n_va,
-            "val_rmse_m": (sq_sum / n_va) ** 0.5,
-            "epoch": chosen,
-        },
+        "val_metrics": {"val_l1_m": val_l1, "val_rmse_m": val_rmse, "epoch": chosen},
         "seconds": time.perf_counter() - t0,
-        "windows": {"train": int(tr_idx.size), "val": n_va},
+        "windows": {"train": data.n_train, "val": data.n_val},
         "numerics": path.to_record(),
     }
+    _report(net, result, rank)
+
+
+@dataclass(frozen=True)
+class _WorkerData:  # pragma: no cover - runs in Ray workers
+    """A worker's data: every training window (``x_tr``, ``y_tr`` m), its own share
+    (rows ``rank::world``) of the validation windows, and the two splits' sizes."""
+
+    x_tr: torch.Tensor
+    y_tr: torch.Tensor
+    x_va: torch.Tensor
+    y_va: torch.Tensor
+    n_train: int
+    n_val: int
+
+    @classmethod
+    def load(cls, dataset_dir: Path, cfg: TrainConfig, rank: int, world: int) -> _WorkerData:
+        from morpinet_data.dataset.loading import load_split
+        from morpinet_data.model.train import _split_indices
+
+        data = load_split(dataset_dir, "train")
+        tr_idx, va_idx = _split_indices(int(data.x.shape[0]), data.recording, cfg)
+        x_tr, y_tr = data.x[tr_idx], data.dist_m[tr_idx]
+        x_va, y_va = data.x[va_idx[rank::world]], data.dist_m[va_idx[rank::world]]
+        return cls(x_tr, y_tr, x_va, y_va, int(tr_idx.size), int(va_idx.size))
+
+
+def _summed(*values: float) -> list[float]:  # pragma: no cover - runs in Ray workers
+    """``values`` summed over the workers (float64 ``all_reduce``)."""
+    import torch
+    import torch.distributed as dist
+
+    t = torch.tensor(values, dtype=torch.float64)
+    dist.all_reduce(t, op=dist.ReduceOp.SUM)
+    return [float(v) for v in t]
+
+
+def _worker_epoch(  # pragma: no cover - runs in Ray workers
+    model: torch.nn.Module,
+    net: DNet,
+    opt: torch.optim.Optimizer,
+    data: _WorkerData,
+    cfg: TrainConfig,
+    epoch: int,
+    rank: int,
+    world: int,
+) -> float:
+    """One epoch on this worker's rows of each global batch (``model``: the DDP wrapper of
+    ``net``); the global batches' mean L1 (m), summed over the workers."""
+    import torch
+    from torch.nn import functional
+
+    model.train()
+    n = int(data.x_tr.shape[0])
+    gen = torch.Generator().manual_seed(cfg.seed * 100_003 + epoch)  # as train_dnet
+    perm = torch.randperm(n, generator=gen)
+    total = 0.0
+    for i in range(0, n, cfg.batch_size):
+        idx = perm[i : i + cfg.batch_size]
+        mine = idx[rank::world]
+        net.dropout_rows = (int(idx.numel()), rank, world)
+        opt.zero_grad(set_to_none=True)
+        l1_sum = functional.l1_loss(
+            model(data.x_tr[mine]).squeeze(1), data.y_tr[mine], reduction="sum"
+        )
+        # DDP mean -> the global batch mean
+        (l1_sum * (world / idx.numel())).backward()  # type: ignore[no-untyped-call]
+        opt.step()
+        total += float(l1_sum.detach())
+    net.dropout_rows = None
+    (train_sum,) = _summed(total)
+    return train_sum / n
+
+
+def _worker_validation(net: DNet, data: _WorkerData) -> tuple[float, float]:  # pragma: no cover
+    """Validation L1 and RMSE (m) of ``net`` (in eval mode) over every worker's share."""
+    import torch
+
+    with torch.no_grad():
+        err = net(data.x_va).squeeze(1) - data.y_va
+    abs_sum, sq_sum = _summed(float(err.abs().double().sum()), float(err.double().pow(2).sum()))
+    return abs_sum / data.n_val, (sq_sum / data.n_val) ** 0.5
+
+
+def _report(net: DNet, result: dict[str, Any], rank: int) -> None:  # pragma: no cover
+    """Report the run to Ray Train; worker 0 with the weights and ``result`` as checkpoint."""
+    import ray.train
+    import torch
+
     with tempfile.TemporaryDirectory() as tmp:
         checkpoint = None
         if rank == 0:
