@@ -26,7 +26,7 @@ WIDTH = 78  # click's help width on an 80-column terminal (COLUMNS=80: 80 - 2)
 HEADER = f"""\
 # Command-line reference
 
-Generated from the typer app by `scripts/gen_cli_docs.py`; do not edit by hand
+Generated from the typer app (typer {typer.__version__}) by `scripts/gen_cli_docs.py`; do not edit by hand
 (`make docs` does not regenerate it: run the script after changing a verb, and
 `tests/docs/test_cli_reference.py` fails until you do). Every verb also answers
 `{PROG} VERB --help`; `python -m morpinet_data` is the same command.

@@ -23,8 +23,20 @@ def _gen() -> ModuleType:
 
 
 def test_committed_cli_reference_is_fresh() -> None:
-    """After a change of any verb or option: python scripts/gen_cli_docs.py."""
+    """After a change of any verb or option: python scripts/gen_cli_docs.py. The page is
+    typer's rendering, which changes between typer versions: under another typer than the
+    one that wrote it (make test-min's floors) only the test below, of the live text,
+    applies."""
+    import re
+
+    import pytest
+    import typer
+
     committed = (REPO / "docs" / "reference" / "cli.md").read_text(encoding="utf-8")
+    written_with = re.search(r"\(typer (?P<v>[^)]+)\)", committed)
+    assert written_with is not None, "the page names the typer version that wrote it"
+    if written_with.group("v") != typer.__version__:
+        pytest.skip(f"written with typer {written_with.group('v')}, this is {typer.__version__}")
     assert committed == _gen().render(), "stale: run python scripts/gen_cli_docs.py"
 
 
