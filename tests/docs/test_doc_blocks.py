@@ -27,8 +27,8 @@ import fences
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
-# What a page's working folder copies from the checkout (the package is not copied:
-# the venv's editable install imports the checkout's own).
+# What a page's working folder copies from the checkout (the package and the tests are
+# linked, not copied: the venv's editable install imports the checkout's own).
 COPIED = [
     "Makefile",
     "pyproject.toml",
@@ -40,6 +40,12 @@ COPIED = [
     "scripts",
     "bench",
     "constraints",
+    "docs",
+    "mkdocs.yml",
+    "CHANGELOG.md",
+    "CONTRIBUTING.md",
+    "CITATION.cff",
+    "LICENSE",
 ]
 FAST_TIMEOUT_S = 600
 SLOW_TIMEOUT_S = 3 * 3600
@@ -87,6 +93,10 @@ def workdir_for(tmp_path_factory: pytest.TempPathFactory) -> Callable[[str], Pat
                 elif src.is_file():
                     shutil.copy2(src, work / name)
             (work / "schemas").symlink_to(REPO / "morpinet_data" / "schemas")
+            # The package and the tests as links to the checkout's own (what the editable
+            # install imports): `make lint` checks them under their real names.
+            for name in ("morpinet_data", "tests"):
+                (work / name).symlink_to(REPO / name)
             _venv_shim(work)
             data = _data_root()
             if data.is_dir():
