@@ -177,7 +177,9 @@ def main() -> None:
     )
     ap.add_argument("pipeline", type=Path, nargs="?", default=REPO / "pipelines" / "paper.yaml")
     ap.add_argument(
-        "--seeds", default="5", help="N (the paper's 210, then 211, ...) or a list 1,2,3"
+        "--seeds",
+        default="5",
+        help="N (the paper's 210, then 211, ...) or a list 1,2,3 (one seed: 210,)",
     )
     ap.add_argument("--build", type=Path, default=REPO / "build")
     ap.add_argument("--data", type=Path, default=REPO.parent / "shared/datasets/morpinet-public")
@@ -185,7 +187,7 @@ def main() -> None:
     ap.add_argument("--epochs", type=int, default=None, help="override (a quick trial)")
     args = ap.parse_args()
     seeds = (
-        [int(s) for s in args.seeds.split(",")]
+        [int(s) for s in args.seeds.split(",") if s.strip()]
         if "," in args.seeds
         else default_seeds(int(args.seeds))
     )
