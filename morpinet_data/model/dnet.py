@@ -13,8 +13,8 @@ Speed (training on 2 shared cores): fc1 is applied as two products, one on the
 convolution features and one on the raw input, so backpropagation computes no
 gradient for the raw input (the layer, its ``fc1.weight`` of 512 x 305 and its
 output are the published ones); the first is accumulated onto the second in one
-``addmm`` (no separate sum of two 2048 x 512 products: the same floats, measured
-bitwise, ~10% of an epoch). Dropout masks come from the model's own seeded
+``addmm`` (no separate sum of two 2048 x 512 products: the same floats, bit for bit,
+and less work). Dropout masks come from the model's own seeded
 PCG64 generator (:meth:`DNet.seed_dropout`): one random bit per element for
 p = 0.5 and a float32 uniform compared with p otherwise; ``torch.bernoulli`` was
 36% of a CPU training step, these masks about 5% of it. Same seed, same masks, same

@@ -19,8 +19,8 @@ instruction-set-independent path (:mod:`morpinet_data.model.numerics`); where th
 process already runs other kernels, training runs in a child process started with the
 pinned environment (:mod:`morpinet_data.model.child`). ``native``: torch's kernels for
 this CPU (faster; the weights depend on the CPU model). ``model.json`` records the path.
-One intra-op thread by default: on 2 cores shared with other work, 2 threads made an
-epoch 5-10x slower (their barriers wait on a preempted peer), 1 thread at most ~1.3x.
+One intra-op thread by default: on cores shared with other work, intra-op threads wait
+at their barriers on a preempted peer, where one thread only shares the core.
 The cores are used by ``batch_split`` instead (2 by default): each batch in that many
 fixed parts, each part's gradient on its own thread, summed in part order, so the
 weights depend on the number of parts, never on the number of cores or on timing (a
@@ -341,7 +341,7 @@ def _train_epoch(
     for i in range(0, n, cfg.batch_size):
         idx = perm[i : i + cfg.batch_size]
         opt.zero_grad(set_to_none=True)
-        # index_select: the same rows as x[rows], copied ~2.5x faster (no advanced indexing)
+        # index_select: the same rows as x[rows], copied without advanced indexing
         rows = torch.index_select(data.tr_rows, 0, idx)
         xb = torch.index_select(data.split.x, 0, rows)
         yb = torch.index_select(data.split.dist_m, 0, rows)
