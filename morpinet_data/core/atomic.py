@@ -41,6 +41,7 @@ __all__ = [
     "output_set",
     "remove_stale_temporaries",
     "staged_outputs",
+    "swap_in_folder",
     "temporaries_of",
 ]
 
@@ -314,3 +315,17 @@ def output_set(targets: Sequence[Path]) -> Iterator[OutputSet]:
             raise
     finally:
         outs._clean()
+
+
+def swap_in_folder(stage: Path, out: Path) -> None:
+    """Replace the folder ``out`` (if any) by the finished folder ``stage``, its sibling:
+    two renames, the old folder removed after (a reader sees the old or the new one)."""
+    if out.exists():
+        old = out.parent / f".{out.name}.old"
+        shutil.rmtree(old, ignore_errors=True)
+        os.replace(out, old)
+        os.replace(stage, out)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        os.replace(stage, out)

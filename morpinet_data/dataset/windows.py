@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 import shutil
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -47,7 +46,7 @@ import pyarrow.parquet as pq
 
 from morpinet_data.core.arrow import from_numpy, repeat_string
 from morpinet_data.core.arrow import table as arrow_table
-from morpinet_data.core.atomic import atomic_output, check_output_paths
+from morpinet_data.core.atomic import atomic_output, check_output_paths, swap_in_folder
 from morpinet_data.core.memory import keep_freed_memory
 from morpinet_data.dataset.card import dataset_card, train_statistics, window_columns, write_readme
 from morpinet_data.dataset.handoff import synced_for_windows
@@ -455,7 +454,7 @@ def build_dataset(
         raise
     finally:
         early.pool.shutdown(cancel_futures=True)
-    _swap_in(stage, out)
+    swap_in_folder(stage, out)
     return card
 
 
@@ -520,16 +519,3 @@ def _run_jobs(
             results.append(res)
             done(res)
     return results
-
-
-def _swap_in(stage: Path, out: Path) -> None:
-    """Replace ``out`` (if any) by the finished ``stage`` folder."""
-    if out.exists():
-        old = out.parent / f".{out.name}.old"
-        shutil.rmtree(old, ignore_errors=True)
-        os.replace(out, old)
-        os.replace(stage, out)
-        shutil.rmtree(old, ignore_errors=True)
-    else:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        os.replace(stage, out)

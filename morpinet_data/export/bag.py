@@ -21,7 +21,6 @@ from __future__ import annotations
 import contextlib
 import heapq
 import json
-import os
 import shutil
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -31,7 +30,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from morpinet_data.core.atomic import check_output_paths
+from morpinet_data.core.atomic import check_output_paths, swap_in_folder
 from morpinet_data.errors import InputFormatError, MorpinetError, error_detail
 from morpinet_data.ingest.ros2.bag import IMU_TYPE, NAVSATFIX_TYPE, imu_cdr, require_rosbags
 
@@ -255,14 +254,7 @@ def _staged_folder(out: Path) -> Iterator[Path]:
     except BaseException:
         shutil.rmtree(stage, ignore_errors=True)
         raise
-    if out.exists():
-        old = out.parent / f".{out.name}.old"
-        shutil.rmtree(old, ignore_errors=True)
-        os.replace(out, old)
-        os.replace(stage, out)
-        shutil.rmtree(old, ignore_errors=True)
-    else:
-        os.replace(stage, out)
+    swap_in_folder(stage, out)
 
 
 def _check_paths(source: Path, out: Path, storage: str) -> None:
