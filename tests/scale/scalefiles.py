@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import shutil
 from pathlib import Path
 
 import pytest
@@ -19,6 +20,19 @@ runner = CliRunner()
 def run_cli(*args: object) -> object:
     """``morpinet-data ARGS`` in-process (typer's runner: stdout and stderr apart)."""
     return runner.invoke(app, [str(a) for a in args])
+
+
+def sample_pipeline_build(root: Path, synced_g: Path) -> Path:
+    """``root/pipelines/sample.yaml`` (the sample pipeline, its raw paths made absolute)
+    and ``root/build`` holding the sample's synced MCAP ``synced_g``; the pipeline's path."""
+    pipe = root / "pipelines" / "sample.yaml"
+    pipe.parent.mkdir()
+    text = (REPO / "pipelines" / "sample.yaml").read_text()
+    pipe.write_text(text.replace("data/sample/", f"{SAMPLE}/"))
+    synced_dir = root / "build" / "mcap" / "synced"
+    synced_dir.mkdir(parents=True)
+    shutil.copy(synced_g, synced_dir / "g.mcap")
+    return pipe
 
 
 def sha256(path: Path) -> str:

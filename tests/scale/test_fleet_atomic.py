@@ -10,11 +10,10 @@ folder's files in together: a move that fails late leaves the folder as it was
 from __future__ import annotations
 
 import gzip
-import shutil
 from pathlib import Path
 
 import pytest
-from scalefiles import REPO, SAMPLE, run_cli, tree
+from scalefiles import REPO, SAMPLE, run_cli, sample_pipeline_build, tree
 
 from morpinet_data.core.atomic import output_set
 from morpinet_data.errors import OutputError
@@ -110,13 +109,7 @@ def test_evaluate_that_fails_late_leaves_the_report_folder_as_it_was(
     fails after the plots, the results MCAP and the rest were moved: the folder is byte
     for byte what it was, and the error is one line."""
     pytest.importorskip("torch")
-    (tmp_path / "pipelines").mkdir()
-    text = (REPO / "pipelines" / "sample.yaml").read_text()
-    pipe = tmp_path / "pipelines" / "sample.yaml"
-    pipe.write_text(text.replace("data/sample/", f"{SAMPLE}/"))
-    synced_dir = tmp_path / "build" / "mcap" / "synced"
-    synced_dir.mkdir(parents=True)
-    shutil.copy(sample_mcaps[1], synced_dir / "g.mcap")
+    pipe = sample_pipeline_build(tmp_path, sample_mcaps[1])
     report = tmp_path / "report"
     report.mkdir()
     for name in ("g.png", "g.mcap", "metrics.json"):

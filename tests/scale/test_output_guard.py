@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
-from scalefiles import REPO, SAMPLE, run_cli, tree
+from scalefiles import REPO, SAMPLE, run_cli, sample_pipeline_build, tree
 
 from morpinet_data.core.paths_guard import check_distinct, place
 from morpinet_data.errors import MorpinetError
@@ -175,13 +175,8 @@ def test_evaluate_out_is_the_synced_folder(tmp_path: Path, sample_mcaps: tuple[P
     """``evaluate --out BUILD/mcap/synced`` would write the results MCAP g.mcap over the
     synced g.mcap it reads: refused before any work."""
     pytest.importorskip("torch")
-    (tmp_path / "pipelines").mkdir()
-    text = (REPO / "pipelines" / "sample.yaml").read_text()
-    pipe = tmp_path / "pipelines" / "sample.yaml"
-    pipe.write_text(text.replace("data/sample/", f"{SAMPLE}/"))
+    pipe = sample_pipeline_build(tmp_path, sample_mcaps[1])
     synced_dir = tmp_path / "build" / "mcap" / "synced"
-    synced_dir.mkdir(parents=True)
-    shutil.copy(sample_mcaps[1], synced_dir / "g.mcap")
     before = tree(tmp_path)
     args = ["evaluate", pipe, "--model", REPO / "models" / "paper", "--build", tmp_path / "build"]
     r = run_cli(*args, "--out", synced_dir)
