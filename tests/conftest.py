@@ -95,3 +95,35 @@ def dot_rows(export_g4: DotExport) -> pl.DataFrame:
 @pytest.fixture(scope="session")
 def ned_g(data_root: Path) -> np.ndarray:
     return np.load(data_root / "dataset" / "syncdata" / "rtk" / "ned_g.npy")
+
+
+@pytest.fixture(scope="session")
+def tiny(tmp_path_factory: pytest.TempPathFactory, data_root: Path) -> tuple[object, Path]:
+    """One published recording (e) as the training split, paper validation: a few seconds
+    an epoch. ``(pipeline, build)``; its dataset is ``build/datasets/tiny``."""
+    import yaml
+
+    from morpinet_data.dataset.handoff import write_published_mcap
+    from morpinet_data.dataset.pipeline import load_pipeline
+    from morpinet_data.dataset.windows import build_dataset
+    from morpinet_data.ingest.published import load_published
+
+    root = tmp_path_factory.mktemp("tiny")
+    build = root / "build"
+    write_published_mcap(
+        build / "mcap" / "synced" / "published" / "e.mcap", load_published(data_root, "e")
+    )
+    p = root / "tiny.yaml"
+    p.write_text(
+        yaml.safe_dump(
+            {
+                "schema_version": 1,
+                "name": "tiny",
+                "recordings": [{"name": "e", "source": "published", "split": "train"}],
+                "training": {"epochs": 4, "batch_size": 512, "validation": "paper"},
+            }
+        )
+    )
+    pipe = load_pipeline(p, data_root)
+    build_dataset(pipe, build, build / "datasets" / "tiny")
+    return pipe, build

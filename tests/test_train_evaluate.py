@@ -123,30 +123,6 @@ def test_evaluate_every_method_with_the_published_weights(small, data_root):
     assert causal["overall"]["MoRPINet"]["prmse_m"] < ov["MoRPI-G"]["prmse_m"]
 
 
-@pytest.fixture(scope="module")
-def tiny(tmp_path_factory, data_root):
-    """One published recording (e) as the training split, paper validation: a few seconds an epoch."""
-    root = tmp_path_factory.mktemp("tiny")
-    build = root / "build"
-    write_published_mcap(
-        build / "mcap" / "synced" / "published" / "e.mcap", load_published(data_root, "e")
-    )
-    p = root / "tiny.yaml"
-    p.write_text(
-        yaml.safe_dump(
-            {
-                "schema_version": 1,
-                "name": "tiny",
-                "recordings": [{"name": "e", "source": "published", "split": "train"}],
-                "training": {"epochs": 4, "batch_size": 512, "validation": "paper"},
-            }
-        )
-    )
-    pipe = load_pipeline(p, data_root)
-    build_dataset(pipe, build, build / "datasets" / "tiny")
-    return pipe, build
-
-
 def _train_cmd(pipe, build, out, *extra):
     return [
         sys.executable,
