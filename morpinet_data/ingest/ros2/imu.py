@@ -89,10 +89,9 @@ def sensor_orientation(
     }
     if not have.any():
         return None, info
-    from morpinet_data.ingest.ros2.mount import quat_to_matrix
+    from morpinet_data.ingest.ros2.mount import quats_to_matrices
 
-    qn = q[have] / norm[have, None]
-    ref_imu = np.stack([quat_to_matrix(*row) for row in qn.tolist()])
+    ref_imu = quats_to_matrices(q[have] / norm[have, None])
     ref_sensor = ref_imu @ mount.sensor_from_imu.T
     out = np.full((q.shape[0], 4), np.nan)
     out[have] = _matrix_to_quat(ref_sensor)

@@ -46,6 +46,7 @@ __all__ = [
     "Mount",
     "parse_mount",
     "quat_to_matrix",
+    "quats_to_matrices",
 ]
 
 Matrix = npt.NDArray[np.float64]
@@ -55,15 +56,23 @@ MOUNT_NAMES = ("flu", "frd", "upside-down")
 _NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
 
 
+def quats_to_matrices(q_xyzw: Matrix) -> Matrix:
+    """The rotation matrices (n, 3, 3) of unit quaternions ``q_xyzw`` (n, 4: x, y, z, w)."""
+    x, y, z, w = (q_xyzw[:, k] for k in range(4))
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        -2,
+    )
+
+
 def quat_to_matrix(x: float, y: float, z: float, w: float) -> Matrix:
     """The rotation matrix of a unit quaternion (x, y, z, w)."""
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
+    matrices: Matrix = quats_to_matrices(np.array([[x, y, z, w]], dtype=np.float64))
+    return matrices[0]
 
 
 def _rpy_matrix(roll: float, pitch: float, yaw: float) -> Matrix:
