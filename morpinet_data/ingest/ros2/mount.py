@@ -71,8 +71,7 @@ def quats_to_matrices(q_xyzw: Matrix) -> Matrix:
 
 def quat_to_matrix(x: float, y: float, z: float, w: float) -> Matrix:
     """The rotation matrix of a unit quaternion (x, y, z, w)."""
-    matrices: Matrix = quats_to_matrices(np.array([[x, y, z, w]], dtype=np.float64))
-    return matrices[0]
+    return quats_to_matrices(np.array([[x, y, z, w]], dtype=np.float64)).reshape(3, 3)
 
 
 def _rpy_matrix(roll: float, pitch: float, yaw: float) -> Matrix:
